@@ -1,0 +1,240 @@
+"""Build the FMUs with pythonfmu and complete their model descriptions.
+
+pythonfmu writes no units, no ``InitialUnknowns``, a fresh GUID and a timestamp on every
+build (DESIGN.md section 6). After ``pythonfmu build`` this step rewrites
+``modelDescription.xml`` with a ``UnitDefinitions`` block and a unit on every Real,
+bounds where they are known, and ``ModelStructure/InitialUnknowns``; it derives the GUID
+from the archive's content and writes the archive with fixed timestamps and sorted
+entries, so that building twice from the same sources gives byte-identical files.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib
+import io
+import sys
+import tempfile
+import uuid
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+from xml.etree import ElementTree as ET
+
+from paramspec import specs
+
+__all__ = ["FMU_NAMES", "FmuSource", "build_all", "build_fmu", "fmu_is_current", "source_hash"]
+
+ROOT = Path(__file__).resolve().parent.parent
+#: Inside the archive: the hash of the sources it was built from.
+SOURCE_HASH_ENTRY = "resources/source_hash.txt"
+_ZIP_TIME = (1980, 1, 1, 0, 0, 0)
+_GUID_NAMESPACE = uuid.UUID("6f1c2b9e-3a57-4c4e-9d0e-0b7c1f5e2a10")
+
+#: SI base-unit exponents of every unit the FMUs use (FMI 2.0 BaseUnit attributes).
+UNIT_BASES: dict[str, dict[str, int]] = {
+    "1": {},
+    "m": {"m": 1},
+    "m.s": {"m": 1, "s": 1},
+    "m/s": {"m": 1, "s": -1},
+    "m/s2": {"m": 1, "s": -2},
+    "m2": {"m": 2},
+    "1/m": {"m": -1},
+    "1/s": {"s": -1},
+    "s": {"s": 1},
+    "kg": {"kg": 1},
+    "kg/m3": {"kg": 1, "m": -3},
+    "N": {"kg": 1, "m": 1, "s": -2},
+    "N/m": {"kg": 1, "s": -2},
+    "V": {"kg": 1, "m": 2, "s": -3, "A": -1},
+    "Ohm": {"kg": 1, "m": 2, "s": -3, "A": -2},
+    "V.s/rad": {"kg": 1, "m": 2, "s": -2, "A": -1, "rad": -1},
+    "N.m": {"kg": 1, "m": 2, "s": -2},
+    "N.m.s/rad": {"kg": 1, "m": 2, "s": -1, "rad": -1},
+}
+
+
+@dataclass(frozen=True)
+class FmuSource:
+    """Where an FMU's slave script lives and which packages it bundles."""
+
+    name: str
+    script: Path
+    packages: tuple[Path, ...]
+
+    @property
+    def module(self) -> str:
+        """Importable name of the slave module, e.g. ``regulator.slave_regulator``."""
+        rel = self.script.relative_to(ROOT).with_suffix("")
+        return ".".join(rel.parts)
+
+    def files(self) -> list[Path]:
+        """Every source file the FMU is built from, sorted."""
+        out = [Path(__file__).resolve()]
+        for pkg in self.packages:
+            out += [p for p in pkg.rglob("*.py") if "__pycache__" not in p.parts]
+        return sorted(set(out))
+
+
+SOURCES: dict[str, FmuSource] = {
+    "Regulator": FmuSource(
+        "Regulator", ROOT / "regulator" / "slave_regulator.py",
+        (ROOT / "regulator", ROOT / "paramspec"),
+    ),
+    "RovPlant": FmuSource(
+        "RovPlant", ROOT / "plant" / "slave_rovplant.py", (ROOT / "plant", ROOT / "paramspec"),
+    ),
+}
+FMU_NAMES = tuple(SOURCES)
+
+
+def source_hash(src: FmuSource) -> str:
+    """SHA-256 over the relative paths and contents of the FMU's sources."""
+    h = hashlib.sha256()
+    for p in src.files():
+        h.update(p.relative_to(ROOT).as_posix().encode())
+        h.update(b"\0")
+        h.update(p.read_bytes())
+        h.update(b"\0")
+    return h.hexdigest()
+
+
+def fmu_is_current(path: Path, src: FmuSource) -> bool:
+    """Whether ``path`` exists and was built from the current sources."""
+    try:
+        with zipfile.ZipFile(path) as z:
+            return z.read(SOURCE_HASH_ENTRY).decode().strip() == source_hash(src)
+    except (OSError, KeyError, zipfile.BadZipFile):
+        return False
+
+
+def _variable_metadata(src: FmuSource) -> tuple[dict[str, str], dict[str, tuple[float, float]]]:
+    """Units and bounds of every Real variable, from the slave module's declarations."""
+    module = importlib.import_module(src.module)
+    units = dict(module.UNITS)
+    ranges: dict[str, tuple[float | None, float | None]] = dict(module.RANGES)
+    for name, (spec, _default) in specs(module.PARAMETERS).items():
+        units[name] = spec.unit
+        lo = None if spec.lo_open else spec.lo
+        hi = None if spec.hi_open else spec.hi
+        if spec.choices is not None:
+            lo, hi = min(spec.choices), max(spec.choices)
+        if lo is not None or hi is not None:
+            ranges.setdefault(name, (lo, hi))
+    return units, ranges
+
+
+def _complete_model_description(xml: bytes, src: FmuSource) -> ET.Element:
+    units, ranges = _variable_metadata(src)
+    root = ET.fromstring(xml)
+    root.attrib.pop("generationDateAndTime", None)
+    variables = root.find("ModelVariables")
+    used_units: set[str] = set()
+    outputs: list[int] = []
+    for index, sv in enumerate(variables.findall("ScalarVariable"), start=1):
+        name = sv.get("name")
+        real = sv.find("Real")
+        if real is not None:
+            if name not in units:
+                raise KeyError(f"{src.name}: no unit declared for Real variable {name!r}")
+            real.set("unit", units[name])
+            used_units.add(units[name])
+            lo, hi = ranges.get(name, (None, None))
+            if lo is not None:
+                real.set("min", f"{lo:.16g}")
+            if hi is not None:
+                real.set("max", f"{hi:.16g}")
+        if sv.get("causality") == "output":
+            outputs.append(index)
+    unknown = used_units - UNIT_BASES.keys()
+    if unknown:
+        raise KeyError(f"{src.name}: units without a definition: {sorted(unknown)}")
+
+    unit_defs = ET.Element("UnitDefinitions")
+    for name in sorted(used_units):
+        unit = ET.SubElement(unit_defs, "Unit", name=name)
+        ET.SubElement(unit, "BaseUnit", {k: str(v) for k, v in UNIT_BASES[name].items()})
+    # FMI 2.0 order: CoSimulation, UnitDefinitions, TypeDefinitions, LogCategories, ...
+    cs_index = list(root).index(root.find("CoSimulation"))
+    root.insert(cs_index + 1, unit_defs)
+
+    structure = root.find("ModelStructure")
+    for child in list(structure):
+        structure.remove(child)
+    if outputs:
+        outs = ET.SubElement(structure, "Outputs")
+        for i in outputs:
+            ET.SubElement(outs, "Unknown", index=str(i))
+        init = ET.SubElement(structure, "InitialUnknowns")
+        for i in outputs:
+            ET.SubElement(init, "Unknown", index=str(i))
+    return root
+
+
+def _serialize(root: ET.Element) -> bytes:
+    ET.indent(root, space="  ")
+    return ET.tostring(root, encoding="UTF-8", xml_declaration=True) + b"\n"
+
+
+def _write_deterministic(dest: Path, entries: dict[str, bytes]) -> None:
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED) as z:
+        for name in sorted(entries):
+            info = zipfile.ZipInfo(name, date_time=_ZIP_TIME)
+            info.compress_type = zipfile.ZIP_DEFLATED
+            is_binary = name.startswith("binaries/")
+            info.external_attr = (0o755 if is_binary else 0o644) << 16
+            z.writestr(info, entries[name])
+    dest.write_bytes(buf.getvalue())
+
+
+def build_fmu(name: str, dest_dir: Path) -> Path:
+    """Build one FMU (``"Regulator"`` or ``"RovPlant"``) into ``dest_dir``.
+
+    Returns the path of the ``.fmu`` file.
+    """
+    from pythonfmu import FmuBuilder
+
+    src = SOURCES[name]
+    dest_dir = Path(dest_dir)
+    dest_dir.mkdir(parents=True, exist_ok=True)
+    if str(ROOT) not in sys.path:
+        sys.path.insert(0, str(ROOT))
+    with tempfile.TemporaryDirectory(prefix="rovfmu_") as tmp:
+        raw = FmuBuilder.build_FMU(
+            src.script, dest=Path(tmp), project_files=list(src.packages),
+            needsExecutionTool="true", canHandleVariableCommunicationStepSize="true",
+        )
+        with zipfile.ZipFile(raw) as z:
+            entries = {
+                i.filename: z.read(i) for i in z.infolist()
+                if not i.is_dir() and "__pycache__" not in i.filename
+            }
+    root = _complete_model_description(entries.pop("modelDescription.xml"), src)
+    entries[SOURCE_HASH_ENTRY] = (source_hash(src) + "\n").encode()
+    # The GUID names the content: hash everything with the GUID left blank.
+    root.set("guid", "")
+    h = hashlib.sha256(_serialize(root))
+    for k in sorted(entries):
+        h.update(k.encode())
+        h.update(entries[k])
+    root.set("guid", "{" + str(uuid.uuid5(_GUID_NAMESPACE, h.hexdigest())) + "}")
+    entries["modelDescription.xml"] = _serialize(root)
+    out = dest_dir / f"{name}.fmu"
+    _write_deterministic(out, entries)
+    return out
+
+
+def build_all(dest_dir: Path, *, force: bool = False) -> dict[str, tuple[Path, bool]]:
+    """Build every FMU that is missing or stale in ``dest_dir``.
+
+    Returns name -> (path, rebuilt).
+    """
+    out = {}
+    for name, src in SOURCES.items():
+        path = Path(dest_dir) / f"{name}.fmu"
+        if force or not fmu_is_current(path, src):
+            out[name] = (build_fmu(name, dest_dir), True)
+        else:
+            out[name] = (path, False)
+    return out

@@ -1,0 +1,65 @@
+"""Task signals of the paper's experiments (DESIGN.md section 5).
+
+Step-like (22): ``y_g = y_g0 + A sign(sin(2 pi f t + phi))``;
+harmonic (23):  ``y_g = y_g0 + A sin(2 pi f t + phi)``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+__all__ = ["TASK_KINDS", "Task"]
+
+TASK_KINDS = ("step", "harmonic")
+
+
+@dataclass(frozen=True)
+class Task:
+    """A task signal.
+
+    Attributes
+    ----------
+    kind : {"step", "harmonic"}
+        Eq. (22) or eq. (23).
+    y_g0 : float
+        Offset (m).
+    A : float
+        Amplitude (m).
+    f : float
+        Frequency (Hz).
+    phi : float
+        Phase (rad).
+    """
+
+    kind: str = "step"
+    y_g0: float = -10.0
+    A: float = 2.5
+    f: float = 0.02
+    phi: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.kind not in TASK_KINDS:
+            raise ValueError(f"task kind {self.kind!r} is invalid: valid are {', '.join(TASK_KINDS)}")
+        for name in ("y_g0", "A", "f", "phi"):
+            if not math.isfinite(getattr(self, name)):
+                raise ValueError(f"task {name} = {getattr(self, name)!r} is invalid: must be finite")
+        if self.f < 0:
+            raise ValueError(f"task f = {self.f!r} Hz is invalid: valid is [0, inf)")
+
+    @classmethod
+    def paper(cls, kind: str) -> Task:
+        """The paper's task: phi = 0 for the step, pi/2 for the harmonic."""
+        return cls(kind=kind, phi=0.0 if kind == "step" else math.pi / 2)
+
+    def value(self, t: float) -> float:
+        """Task at time ``t`` (s), in m."""
+        if self.kind == "step":
+            # sign(sin(.)) from the phase in cycles, rounded so that the switching
+            # instants t = (j/2 - phi/2pi)/f fall exactly on sign(0) = 0 instead of on
+            # whichever side sin's rounding error lands.
+            cycles = round(self.f * t + self.phi / (2.0 * math.pi), 12)
+            frac = cycles - math.floor(cycles)
+            s = 0.0 if frac in (0.0, 0.5) else (1.0 if frac < 0.5 else -1.0)
+            return self.y_g0 + self.A * s
+        return self.y_g0 + self.A * math.sin(2.0 * math.pi * self.f * t + self.phi)

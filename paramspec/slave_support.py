@@ -1,0 +1,95 @@
+"""Helpers shared by the pythonfmu adapters (imported only inside the FMUs' slaves).
+
+pythonfmu's generic ``get_real``/``set_real`` look every variable up and type-check it
+on each call; the adapters instead keep one table per type from value reference to
+getter or setter, built once, so a call costs a dict lookup and a function call.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
+from pythonfmu.enums import Fmi2Status
+from pythonfmu.variables import Boolean
+
+from paramspec import ParameterError, specs
+
+__all__ = ["AccessTables", "check_step", "register_parameters"]
+
+
+def register_parameters(slave: Fmi2Slave, params_cls: type, prefix: str = "") -> list[str]:
+    """Register every :func:`paramspec.param` field of ``params_cls`` as a fixed parameter.
+
+    The slave gets one attribute per parameter holding its default; the variable's
+    description carries the unit and the valid range.
+    """
+    names = []
+    for name, (spec, default) in specs(params_cls).items():
+        setattr(slave, name, float(default))
+        slave.register_variable(
+            Real(
+                name,
+                causality=Fmi2Causality.parameter,
+                variability=Fmi2Variability.fixed,
+                description=f"{spec.description}, valid {spec.valid_text()}",
+            )
+        )
+        names.append(name)
+    return names
+
+
+def params_from(slave: Fmi2Slave, params_cls: type) -> Any:
+    """Build and validate a ``params_cls`` from the slave's parameter attributes.
+
+    Raises :class:`paramspec.ParameterError` for the first invalid value.
+    """
+    params = params_cls(**{name: getattr(slave, name) for name in specs(params_cls)})
+    params.validate()
+    return params
+
+
+class AccessTables:
+    """Value reference -> getter/setter, per FMI type, for fast get/set paths."""
+
+    def __init__(self, slave: Fmi2Slave) -> None:
+        self.real_get: dict[int, Any] = {}
+        self.real_set: dict[int, Any] = {}
+        self.bool_get: dict[int, Any] = {}
+        self.fixed: set[int] = set()
+        for vr, var in slave.vars.items():
+            if isinstance(var, Real):
+                self.real_get[vr] = var.getter
+                if var.setter is not None and var.causality in (
+                    Fmi2Causality.input, Fmi2Causality.parameter
+                ):
+                    self.real_set[vr] = var.setter
+                    if var.variability == Fmi2Variability.fixed:
+                        self.fixed.add(vr)
+            elif isinstance(var, Boolean):
+                self.bool_get[vr] = var.getter
+
+
+def check_step(step_size: float, T_delta: float) -> int | str:
+    """Number of internal periods in a communication step, or an error message.
+
+    The step must be a whole multiple of ``T_delta`` within 1e-9 relative.
+    """
+    if not (math.isfinite(step_size) and step_size > 0.0):
+        return f"communication step size {step_size!r} s is invalid: valid is (0, inf)"
+    n = round(step_size / T_delta)
+    if n < 1 or abs(n * T_delta - step_size) > 1e-9 * step_size:
+        return (
+            f"communication step size {step_size!r} s is not a whole multiple of "
+            f"T_delta = {T_delta!r} s (within 1e-9 relative)"
+        )
+    return n
+
+
+def log_error(slave: Fmi2Slave, message: str) -> None:
+    """Queue ``message`` at fmi2Error level in the FMU log."""
+    slave.log(message, Fmi2Status.error)
+
+
+__all__ += ["ParameterError", "log_error", "params_from"]

@@ -1,0 +1,114 @@
+"""Steady-state propulsion device: DC motor, gearbox and propeller (paper section 4.6.1).
+
+The motor is driven at ``U = k_u u``. At steady state the electrical and mechanical
+balances of a DC motor with armature resistance ``R_a``, back-EMF constant ``k_e``
+(= torque constant), viscous loss ``b_m`` of the liquid-filled motor and a seal friction
+torque ``tau_f`` hold against the propeller torque through a gearbox of ratio ``N_g``::
+
+    k_e (U - k_e w_m) / R_a = b_m w_m + tau_f + Q / N_g,    w_m = 2 pi N_g n
+
+The propeller follows linear fits of its thrust and torque coefficients in the advance
+ratio ``J = V_a / (n D)`` (Fossen's bilinear thruster model): with ``s = sign(U)``,
+``m = |n|`` and the advance speed along the thrust direction ``V' = s v``::
+
+    T = s rho D^4 (K_T0 m^2 - K_T1 V' m / D)
+    Q =   rho D^5 (K_Q0 m^2 - K_Q1 V' m / D)
+
+and separate (weaker) coefficients in reverse. The balance is a quadratic in ``m`` with
+one positive root, so the steady state has a closed form: no iteration in the step.
+Every constant, its unit and the origin of its value are in docs/model.md.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from paramspec import param, validate
+
+__all__ = ["PropulsionParameters", "Thruster"]
+
+
+@dataclass(frozen=True)
+class PropulsionParameters:
+    """Constants of the thruster (fitted to Table-1's thrust range, see docs/model.md)."""
+
+    k_u: float = param(310.0, "V", "driver gain: motor voltage per unit control", gt=0.0)
+    R_a: float = param(62.080, "Ohm", "armature resistance", gt=0.0)
+    k_e: float = param(0.50337, "V.s/rad", "back-EMF constant (= torque constant)", gt=0.0)
+    b_m: float = param(3.4918e-4, "N.m.s/rad", "viscous loss of the liquid-filled motor", ge=0.0)
+    tau_f: float = param(0.13957, "N.m", "seal friction torque (dead zone)", ge=0.0)
+    N_g: float = param(3.3183, "1", "gear ratio, motor speed / propeller speed", gt=0.0)
+    D_p: float = param(0.34959, "m", "propeller diameter", gt=0.0)
+    K_T0: float = param(0.54056, "1", "thrust coefficient at J = 0, ahead", gt=0.0)
+    K_T1: float = param(0.28241, "1", "thrust coefficient slope -dK_T/dJ, ahead", ge=0.0)
+    K_Q0: float = param(0.047772, "1", "torque coefficient at J = 0, ahead", gt=0.0)
+    K_Q1: float = param(0.069273, "1", "torque coefficient slope -dK_Q/dJ, ahead", ge=0.0)
+    K_T0r: float = param(0.40522, "1", "thrust coefficient at J = 0, astern", gt=0.0)
+    K_T1r: float = param(0.12322, "1", "thrust coefficient slope, astern", ge=0.0)
+    K_Q0r: float = param(0.059760, "1", "torque coefficient at J = 0, astern", gt=0.0)
+    K_Q1r: float = param(0.019020, "1", "torque coefficient slope, astern", ge=0.0)
+
+    def validate(self) -> None:
+        """Raise :class:`paramspec.ParameterError` naming the first invalid constant."""
+        validate(self)
+
+
+class Thruster:
+    """Steady-state thrust ``F_p(v, u)`` (N) of one vertical thruster.
+
+    Parameters
+    ----------
+    params : PropulsionParameters
+        Motor, gearbox and propeller constants.
+    rho : float
+        Water density (kg/m^3).
+    """
+
+    __slots__ = ("_ahead", "_astern", "_c_u", "_c_w", "_k_u", "_tau_r")
+
+    def __init__(self, params: PropulsionParameters | None = None, rho: float = 1025.0) -> None:
+        p = params if params is not None else PropulsionParameters()
+        p.validate()
+        self._k_u = p.k_u
+        self._c_u = p.k_e / p.R_a  # stall torque per volt (N m/V)
+        self._tau_r = p.tau_f
+        # Motor-side damping per unit of propeller speed n (rev/s): electrical + viscous.
+        self._c_w = (p.k_e * p.k_e / p.R_a + p.b_m) * 2.0 * math.pi * p.N_g
+        d = p.D_p
+        self._ahead = self._side(rho, d, p.N_g, p.K_T0, p.K_T1, p.K_Q0, p.K_Q1)
+        self._astern = self._side(rho, d, p.N_g, p.K_T0r, p.K_T1r, p.K_Q0r, p.K_Q1r)
+
+    @staticmethod
+    def _side(rho, d, n_g, kt0, kt1, kq0, kq1) -> tuple[float, float, float, float]:
+        # (torque n^2 term at the motor, torque n V' term at the motor, thrust n^2, thrust n V')
+        return (
+            rho * d**5 * kq0 / n_g,
+            rho * d**4 * kq1 / n_g,
+            rho * d**4 * kt0,
+            rho * d**3 * kt1,
+        )
+
+    def force(self, u: float, v: float) -> float:
+        """Thrust (N, positive up) at control ``u`` (1) and vertical speed ``v`` (m/s)."""
+        if u > 0.0:
+            s, coef = 1.0, self._ahead
+        elif u < 0.0:
+            s, coef = -1.0, self._astern
+        else:
+            return 0.0
+        drive = self._c_u * self._k_u * s * u - self._tau_r
+        if drive <= 0.0:
+            return 0.0  # inside the dead zone: friction holds the motor
+        a, b_v, t_nn, t_nv = coef
+        vp = s * v
+        b = self._c_w - b_v * vp
+        # Positive root of a m^2 + b m - drive = 0, in the form that stays accurate
+        # when b > 0 and a*drive is small.
+        disc = math.sqrt(b * b + 4.0 * a * drive)
+        m = 2.0 * drive / (b + disc) if b > 0.0 else (disc - b) / (2.0 * a)
+        return s * (t_nn * m * m - t_nv * vp * m)
+
+    def dforce_du(self, u: float, v: float, du: float = 1e-6) -> float:
+        """dF_p/du (N per unit of u) by central difference."""
+        return (self.force(u + du, v) - self.force(u - du, v)) / (2.0 * du)

@@ -1,0 +1,207 @@
+"""Vertical motion of the tethered ROV (paper eq. 21) with a fixed-step RK4 integrator.
+
+    m y'' = eta_T F_p(v, u) + F_h(v) + F_c(y) + F_b,    F_h = -0.5 rho k_h S |v| v
+
+``y`` is the position relative to the vessel (m, positive up, so y = -10 is 10 m deep),
+``v = y'`` (m/s). The tether force comes from a :class:`plant.tether.TetherTable` built
+once per parameter set; the step path is pure Python floats.
+
+Uncertainty parameters, all neutral by default: a payload ``m_payload`` captured at
+``t_payload``, a thrust efficiency ``eta_T``, a change ``dv_wg`` of the current speed at
+``t_current``, and the tether length ``L_c`` itself.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+from functools import lru_cache
+
+from paramspec import ParameterError, param, validate
+from plant.propulsion import PropulsionParameters, Thruster
+from plant.tether import TetherConfig, TetherTable
+
+__all__ = ["RovModel", "RovParameters", "tether_table"]
+
+
+@dataclass(frozen=True)
+class RovParameters:
+    """Every parameter of the plant; defaults are Table-1 and DESIGN.md section 4."""
+
+    m: float = param(100.0, "kg", "ROV mass including added mass of water", gt=0.0)
+    rho: float = param(1025.0, "kg/m3", "water density", gt=0.0)
+    S: float = param(0.5, "m2", "characteristic area of the body", gt=0.0)
+    k_h: float = param(1.5, "1", "hydrodynamic drag coefficient of the body", ge=0.0)
+    k_u: float = param(310.0, "V", "driver gain: motor voltage per unit control", gt=0.0)
+    L_c: float = param(50.0, "m", "released tether length", gt=0.0)
+    D_c: float = param(0.02, "m", "tether diameter", gt=0.0)
+    C_n: float = param(1.0, "1", "normal drag coefficient of the tether", ge=0.0)
+    C_t: float = param(0.1, "1", "tangential drag coefficient of the tether", ge=0.0)
+    w_c: float = param(0.0, "N/m", "wet weight of the tether per metre", ge=0.0)
+    x_c: float = param(45.0, "m", "horizontal distance of the ROV behind the stern", gt=0.0)
+    v_vg: float = param(1.5, "m/s", "vessel speed over ground")
+    v_wg: float = param(-1.0, "m/s", "water (current) speed over ground")
+    F_b: float = param(0.0, "N", "net buoyancy, positive up")
+    F_break: float = param(2000.0, "N", "tether breaking force (emergency above)", gt=0.0)
+    y0: float = param(-10.0, "m", "initial position, positive up")
+    v0: float = param(0.0, "m/s", "initial vertical speed")
+    m_payload: float = param(0.0, "kg", "payload mass captured at t_payload", ge=0.0)
+    t_payload: float = param(60.0, "s", "time the payload is captured")
+    eta_T: float = param(1.0, "1", "thrust efficiency factor", gt=0.0, le=2.0)
+    dv_wg: float = param(0.0, "m/s", "change of the current speed v_wg at t_current")
+    t_current: float = param(40.0, "s", "time the current speed changes by dv_wg")
+    dt_int: float = param(0.001, "s", "largest internal RK4 step", gt=0.0, le=1.0)
+
+    def validate(self) -> None:
+        """Raise :class:`paramspec.ParameterError` naming the first invalid parameter."""
+        validate(self)
+        if not self.L_c > self.x_c:
+            raise ParameterError(
+                "L_c", self.L_c, f"(x_c = {self.x_c:g}, inf): longer than the straight "
+                "distance the tether must span", "m")
+        for name, U in (("v_vg", self.U_before), ("dv_wg", self.U_after)):
+            if not U > 0.0:
+                raise ParameterError(
+                    name, getattr(self, name),
+                    f"values giving water speed past the system v_vg - v_wg > 0 m/s (got {U:g})",
+                    "m/s")
+        depth = -self.y0
+        if depth >= self.tether(self.U_before).taut_depth:
+            raise ParameterError(
+                "y0", self.y0,
+                f"(-{self.tether(self.U_before).taut_depth:.4g}, inf): shallower than the "
+                "depth where the tether is taut", "m")
+
+    @property
+    def U_before(self) -> float:
+        """Water speed past the system before ``t_current`` (m/s)."""
+        return self.v_vg - self.v_wg
+
+    @property
+    def U_after(self) -> float:
+        """Water speed past the system from ``t_current`` on (m/s)."""
+        return self.v_vg - (self.v_wg + self.dv_wg)
+
+    def tether(self, U: float) -> TetherConfig:
+        """The tether problem at water speed ``U`` (m/s)."""
+        return TetherConfig(L_c=self.L_c, D_c=self.D_c, C_n=self.C_n, C_t=self.C_t,
+                            w_c=self.w_c, x_c=self.x_c, rho=self.rho, U=U)
+
+    def propulsion(self) -> PropulsionParameters:
+        """Thruster constants with this plant's driver gain."""
+        return PropulsionParameters(k_u=self.k_u)
+
+
+@lru_cache(maxsize=16)
+def tether_table(cfg: TetherConfig) -> TetherTable:
+    """Tether table for ``cfg``, built once per process (the build takes seconds)."""
+    return TetherTable.build(cfg)
+
+
+class RovModel:
+    """State ``(t, y, v)``, held input ``u`` and outputs of the ROV.
+
+    Attributes
+    ----------
+    t, y, v : float
+        Time (s), position (m, up), speed (m/s).
+    u : float
+        Control input held over the step, clamped to [-1, 1].
+    a, F_p, F_h, F_c : float
+        Acceleration (m/s^2) and forces (N) at the current state and input.
+    overload : bool
+        The tether force has exceeded ``F_break``.
+    """
+
+    __slots__ = (
+        "F_c", "F_h", "F_p", "_F_b", "_c_h", "_dt", "_eta", "_m0", "_m1", "_t_cur", "_t_pay",
+        "_tab0", "_tab1", "_thrust", "a", "overload", "params", "t", "u", "v", "y",
+    )
+
+    def __init__(self, params: RovParameters | None = None) -> None:
+        self.params = p = params if params is not None else RovParameters()
+        p.validate()
+        self._thrust = Thruster(p.propulsion(), rho=p.rho).force
+        self._tab0 = tether_table(p.tether(p.U_before)).force
+        self._tab1 = (tether_table(p.tether(p.U_after)).force if p.dv_wg != 0.0
+                      else self._tab0)
+        self._c_h = 0.5 * p.rho * p.k_h * p.S
+        self._F_b = p.F_b
+        self._eta = p.eta_T
+        self._m0 = p.m
+        self._m1 = p.m + p.m_payload
+        self._t_pay = p.t_payload
+        self._t_cur = p.t_current
+        self._dt = p.dt_int
+        self.reset()
+
+    def reset(self, t0: float = 0.0) -> None:
+        """Initial state ``(y0, v0)`` at time ``t0`` (s), zero input."""
+        self.t = float(t0)
+        self.y = float(self.params.y0)
+        self.v = float(self.params.v0)
+        self.u = 0.0
+        self.overload = False
+        self.evaluate()
+
+    def set_input(self, u: float) -> bool:
+        """Hold control ``u`` (1); returns True when it had to be clamped to [-1, 1]."""
+        if u > 1.0:
+            self.u = 1.0
+        elif u < -1.0:
+            self.u = -1.0
+        else:
+            self.u = u
+            self.evaluate()
+            return False
+        self.evaluate()
+        return True
+
+    def _accel(self, y: float, v: float, t: float) -> float:
+        m = self._m1 if t >= self._t_pay else self._m0
+        F_c = (self._tab1 if t >= self._t_cur else self._tab0)(-y)
+        return (self._eta * self._thrust(self.u, v) - self._c_h * abs(v) * v + F_c
+                + self._F_b) / m
+
+    def evaluate(self) -> None:
+        """Outputs ``a, F_p, F_h, F_c`` at the current state and input."""
+        t, y, v = self.t, self.y, self.v
+        self.F_p = self._eta * self._thrust(self.u, v)
+        self.F_h = -self._c_h * abs(v) * v
+        self.F_c = (self._tab1 if t >= self._t_cur else self._tab0)(-y)
+        m = self._m1 if t >= self._t_pay else self._m0
+        self.a = (self.F_p + self.F_h + self.F_c + self._F_b) / m
+        if abs(self.F_c) > self.params.F_break:
+            self.overload = True
+
+    def advance(self, t: float, H: float) -> None:
+        """Integrate from ``t`` to ``t + H`` (s) with ``u`` held, by RK4 sub-steps.
+
+        The sub-step count is ``ceil(H / dt_int)``; time-switched uncertainties act from
+        the first sub-step that starts at or after their time.
+        """
+        n = max(1, math.ceil(H / self._dt - 1e-9))
+        h = H / n
+        y, v = self.y, self.v
+        f = self._accel
+        for j in range(n):
+            ts = t + j * h
+            k1v = f(y, v, ts)
+            k2y = v + 0.5 * h * k1v
+            k2v = f(y + 0.5 * h * v, k2y, ts)
+            k3y = v + 0.5 * h * k2v
+            k3v = f(y + 0.5 * h * k2y, k3y, ts)
+            k4y = v + h * k3v
+            k4v = f(y + h * k3y, k4y, ts)
+            y += h / 6.0 * (v + 2.0 * k2y + 2.0 * k3y + k4y)
+            v += h / 6.0 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v)
+        self.t = t + H
+        self.y, self.v = y, v
+        self.evaluate()
+
+    def dydu(self, u: float, v: float, du: float = 1e-6) -> float:
+        """d y''/d u (m/s^2 per unit of u) of the nominal plant at ``(u, v)``."""
+        return self._eta * (self._thrust(u + du, v) - self._thrust(u - du, v)) / (2 * du * self._m0)
+
+
+PARAMETER_NAMES = tuple(f.name for f in fields(RovParameters))
