@@ -186,7 +186,7 @@ class FmuInstance:
                     if self._initialized:
                         try:
                             slave.terminate()
-                        except Exception:  # noqa: BLE001 - a failed FMU may refuse; free anyway
+                        except Exception:
                             pass
                     slave.freeInstance()
         finally:

@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cosim.fmu import FmuError, FmuInstance, Port
+from cosim.fmu import FmuInstance, Port
 from cosim.results import SIGNALS, CsvStream, SimulationResult
 from cosim.tasks import Task
 

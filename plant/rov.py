@@ -199,6 +199,10 @@ class RovModel:
         self.y, self.v = y, v
         self.evaluate()
 
+    def thruster_force(self, u: float, v: float = 0.0) -> float:
+        """Thrust ``eta_T F_p(v, u)`` (N) at control ``u`` (1) and speed ``v`` (m/s)."""
+        return self._eta * self._thrust(u, v)
+
     def dydu(self, u: float, v: float, du: float = 1e-6) -> float:
         """d y''/d u (m/s^2 per unit of u) of the nominal plant at ``(u, v)``."""
         return self._eta * (self._thrust(u + du, v) - self._thrust(u - du, v)) / (2 * du * self._m0)

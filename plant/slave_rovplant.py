@@ -119,7 +119,7 @@ class RovPlant(Fmi2Slave):
 
     def set_real(self, vrs, values):
         tables = self._tables
-        for vr, value in zip(vrs, values):
+        for vr, value in zip(vrs, values, strict=False):
             if self._model is not None and vr in tables.fixed:
                 log_error(self, f"parameter {self.vars[vr].name} is fixed after initialization")
                 continue

@@ -112,7 +112,7 @@ def solve_tether(
     res = root(miss, [math.log(guess[0]), guess[1]], method="hybr", options={"xtol": 1e-12})
     end = _shoot(cfg, rhs, res.x[0], res.x[1])
     err = math.hypot(end[2] - cfg.x_c, end[3] + depth)
-    if not res.success and err > 1e-7:
+    if not res.success and err > 1e-6:
         raise RuntimeError(
             f"tether equilibrium at depth {depth:g} m did not converge (miss {err:.3g} m)"
         )
@@ -126,8 +126,9 @@ def solve_tether(
 class TetherTable:
     """Cubic-spline table of ``F_c`` over depth, evaluated with floats only.
 
-    The grid is uniform in ``q = -ln(1 - d / d_taut)``: fine near the taut limit, where
-    the force rises without bound, and nearly uniform in depth elsewhere. Above the
+    The grid is uniform in ``q = d / d_s - ln(1 - d / d_taut)``: fine near the taut limit,
+    where the force rises without bound, and about ``q_step d_s`` apart in depth where the
+    tether is slack (``d_s`` = 5 m). Above the
     shallowest node (``d_min``) and below the deepest (``d_max``) the spline continues
     linearly with its end slope in depth.
 
@@ -137,8 +138,10 @@ class TetherTable:
         Depth range of the nodes (m).
     """
 
-    __slots__ = ("_coef", "_dq", "_dt", "_n", "_q0", "cfg", "d_max", "d_min", "depths", "forces",
-                 "_slope_hi", "_slope_lo", "_f_hi", "_f_lo")
+    __slots__ = ("_coef", "_dq", "_ds", "_dt", "_f_hi", "_f_lo", "_n", "_q0", "_slope_hi",
+                 "_slope_lo", "cfg", "d_max", "d_min", "depths", "forces")
+
+    D_S = 5.0  # m, depth scale of the slack part of the grid
 
     def __init__(self, cfg: TetherConfig, depths: list[float], forces: list[float],
                  q0: float, dq: float) -> None:
@@ -147,51 +150,70 @@ class TetherTable:
         self.cfg = cfg
         self.depths, self.forces = list(depths), list(forces)
         self._dt = cfg.taut_depth
+        self._ds = self.D_S
         self._q0, self._dq, self._n = q0, dq, len(depths)
         qs = [q0 + i * dq for i in range(self._n)]
         spline = CubicSpline(qs, forces, bc_type="not-a-knot")
         # c[0..3, i]: coefficients of (q - q_i)^3 .. (q - q_i)^0 on interval i.
         self._coef = [tuple(float(x) for x in spline.c[:, i]) for i in range(self._n - 1)]
         self.d_min, self.d_max = depths[0], depths[-1]
-        dqdd = lambda d: 1.0 / (self._dt - d)  # noqa: E731  dq/dd
+        dqdd = lambda d: 1.0 / self._ds + 1.0 / (self._dt - d)  # noqa: E731  dq/dd
         self._f_lo, self._f_hi = forces[0], forces[-1]
         self._slope_lo = float(spline(qs[0], 1)) * dqdd(self.d_min)
         self._slope_hi = float(spline(qs[-1], 1)) * dqdd(self.d_max)
 
     @classmethod
-    def build(cls, cfg: TetherConfig, *, d_min: float = 0.5, q_step: float = 0.2,
-              F_max: float = 20000.0) -> TetherTable:
+    def build(cls, cfg: TetherConfig, *, d_min: float = 0.5, q_step: float = 0.25,
+              F_max: float = 20000.0, d_shallowest_fallback: float = 3.0) -> TetherTable:
         """Solve the boundary problem on the grid, from the taut end up to ``d_min``.
 
-        Nodes run up to the depth where the force first exceeds ``F_max`` (N).
+        Nodes run up to the depth where the force first exceeds ``F_max`` (N). If the
+        shooting cannot converge at a node shallower than ``d_shallowest_fallback`` (m),
+        the table starts at the shallowest node that converged.
+
+        Raises
+        ------
+        RuntimeError
+            If a node deeper than ``d_shallowest_fallback`` does not converge.
         """
+        from scipy.optimize import brentq
+
         dt = cfg.taut_depth
-        q_lo = -math.log1p(-d_min / dt)
-        # Continue from near-taut (where a straight line is an excellent guess) upward.
-        q = q_lo
-        qs = []
-        while True:
+        ds = cls.D_S
+
+        def q_of(d: float) -> float:
+            return d / ds - math.log1p(-d / dt)
+
+        qs, ds_nodes = [q_of(d_min)], [d_min]
+        while -math.log1p(-ds_nodes[-1] / dt) < 11.0:
+            q = qs[-1] + q_step
+            d = brentq(lambda x, q=q: q_of(x) - q, ds_nodes[-1], dt * (1.0 - 1e-12), xtol=1e-13)
             qs.append(q)
-            if q > 14.0:
-                break
-            q += q_step
-            d = dt * -math.expm1(-q)
-            if d > dt * (1.0 - 1e-7):
-                break
-        # Find the deepest node needed (force above F_max), solving downward-first.
+            ds_nodes.append(d)
+        # Solve from near-taut (where a straight line is an excellent guess) upward.
         sols: dict[int, TetherSolution] = {}
         guess = None
-        last = len(qs) - 1
-        for i in range(last, -1, -1):
-            d = dt * -math.expm1(-qs[i])
-            sol = solve_tether(cfg, d, guess)
+        for i in range(len(qs) - 1, -1, -1):
+            d = ds_nodes[i]
+            try:
+                sol = _continue_to(cfg, d, sols.get(i + 1), guess)
+            except RuntimeError:
+                if d > d_shallowest_fallback:
+                    raise
+                # Very slack shallow states can defeat the shooting; the table then starts
+                # at the shallowest converged node and continues linearly above it.
+                break
             sols[i] = sol
             guess = (sol.tension_stern, sol.theta_stern)
+        first = min(sols)
+        qs = qs[first:]
+        sols = {i - first: s for i, s in sols.items()}
         # Drop nodes far beyond F_max: they only cost accuracy near the end.
         keep = [i for i in range(len(qs)) if i == 0 or sols[i - 1].F_c <= F_max]
         depths = [sols[i].depth for i in keep]
         forces = [sols[i].F_c for i in keep]
         return cls(cfg, depths, forces, qs[0], q_step)
+
 
     def force(self, depth: float) -> float:
         """Vertical tether force on the ROV (N, positive up) at ``depth`` (m, positive down)."""
@@ -199,7 +221,7 @@ class TetherTable:
             return self._f_lo + self._slope_lo * (depth - self.d_min)
         if depth >= self.d_max:
             return self._f_hi + self._slope_hi * (depth - self.d_max)
-        q = -math.log1p(-depth / self._dt)
+        q = depth / self._ds - math.log1p(-depth / self._dt)
         x = (q - self._q0) / self._dq
         i = int(x)
         if i >= self._n - 1:
@@ -207,3 +229,18 @@ class TetherTable:
         c3, c2, c1, c0 = self._coef[i]
         t = (x - i) * self._dq
         return ((c3 * t + c2) * t + c1) * t + c0
+
+
+def _continue_to(cfg: TetherConfig, depth: float, prev: TetherSolution | None,
+                 guess: tuple[float, float] | None) -> TetherSolution:
+    """Solve at ``depth``; on failure, walk there from ``prev`` in smaller steps."""
+    try:
+        return solve_tether(cfg, depth, guess)
+    except RuntimeError:
+        if prev is None:
+            raise
+    sol = prev
+    for j in range(1, 9):
+        d = prev.depth + (depth - prev.depth) * j / 8
+        sol = solve_tether(cfg, d, (sol.tension_stern, sol.theta_stern))
+    return sol

@@ -109,7 +109,7 @@ class Regulator(Fmi2Slave):
 
     def set_real(self, vrs, values):
         tables = self._tables
-        for vr, value in zip(vrs, values):
+        for vr, value in zip(vrs, values, strict=False):
             if self._initialized and vr in tables.fixed:
                 log_error(self, f"parameter {self.vars[vr].name} is fixed after initialization")
                 continue

@@ -1,0 +1,111 @@
+"""Figures of merit of a run: overshoot, settling, tracking error, saturation.
+
+The run is cut into segments at every jump of the task (a step task); a run without
+jumps (harmonic) is one segment. In each segment, with ``s`` the sign of the error at
+its start:
+
+* overshoot: the largest excursion past the task, ``max(-s e)``, once the error has
+  first crossed zero, up to the segment's settling instant (so later tracking wiggles
+  of a harmonic task are not counted as overshoot);
+* settling: the last instant ``|e|`` exceeds the band, 2 % of the initial error of the
+  segment (at least 1 mm), measured from the segment start;
+* tracking window: from the settling instant to the end of the segment; a segment whose
+  error never stays inside the band (a task the loop follows with a persistent lag)
+  starts its window where the first overshoot lobe ends, at the second zero crossing of
+  the error. RMS and max errors are taken over the union of the tracking windows, i.e.
+  over every part of the run after a transient.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from cosim.results import SimulationResult
+
+__all__ = ["Metrics", "compute_metrics"]
+
+
+@dataclass(frozen=True)
+class Metrics:
+    """Metrics of one run (SI units)."""
+
+    overshoot_m: float
+    settling_time_s: float
+    rms_error_m: float
+    max_abs_error_m: float
+    saturation_fraction: float
+    steps: int
+    wall_time_s: float
+    segment_end_errors_m: list[float]
+    error_window: str
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+def _segments(y_g: np.ndarray) -> list[tuple[int, int]]:
+    """[start, end) index ranges of constant-law parts, split at task jumps.
+
+    A jump through sign(0) = 0 takes two samples; the sample in between belongs to no
+    segment.
+    """
+    if len(y_g) < 2:
+        return [(0, len(y_g))]
+    jumps = np.flatnonzero(np.abs(np.diff(y_g)) > 1e-6 + 0.05 * np.ptp(y_g)) + 1
+    groups: list[list[int]] = []
+    for j in jumps:
+        if groups and j - groups[-1][-1] <= 1:
+            groups[-1].append(int(j))
+        else:
+            groups.append([int(j)])
+    bounds, start = [], 0
+    for g in groups:
+        bounds.append((start, g[0]))
+        start = g[-1]
+    if start < len(y_g) - 1 or not groups:
+        bounds.append((start, len(y_g)))
+    return [(a, b) for a, b in bounds if b - a > 1]
+
+
+def compute_metrics(result: SimulationResult) -> Metrics:
+    """Metrics of ``result`` as defined in the module docstring."""
+    t, y_g, y = result.time, result["y_g"], result["y"]
+    e = y_g - y
+    overshoot, settling, window = 0.0, 0.0, np.zeros(len(t), dtype=bool)
+    end_errors = []
+    for a, b in _segments(y_g):
+        seg = e[a:b]
+        e0 = seg[0] if abs(seg[0]) > 0 else (seg[1] if len(seg) > 1 else 0.0)
+        s = np.sign(e0) if e0 != 0 else 1.0
+        band = max(0.02 * abs(e0), 1e-3)
+        outside = np.flatnonzero(np.abs(seg) > band)
+        i_settle = (outside[-1] + 1) if len(outside) else 0
+        settling = max(settling, float(t[min(a + i_settle, b - 1)] - t[a]))
+        crossed = np.flatnonzero(s * seg <= 0)
+        if len(crossed):
+            stop = max(i_settle, crossed[0] + 1)
+            overshoot = max(overshoot, float(np.max(-s * seg[crossed[0]:stop])))
+        settled = i_settle < len(seg) - 1
+        if settled:
+            start = i_settle
+        else:
+            crossings = np.flatnonzero(np.diff(np.sign(seg)) != 0)
+            start = crossings[1] + 1 if len(crossings) > 1 else len(seg)
+        window[a + start:b] = True
+        end_errors.append(float(abs(seg[-1])))
+    tracked = e[window]
+    return Metrics(
+        overshoot_m=max(overshoot, 0.0),
+        settling_time_s=settling,
+        rms_error_m=float(np.sqrt(np.mean(tracked**2))) if len(tracked) else float("nan"),
+        max_abs_error_m=float(np.max(np.abs(tracked))) if len(tracked) else float("nan"),
+        saturation_fraction=float(np.mean(result["saturated"])),
+        steps=int(result.metadata.get("steps", len(t) - 1)),
+        wall_time_s=float(result.metadata.get("wall_time_s", float("nan"))),
+        segment_end_errors_m=end_errors,
+        error_window="after each transient: from each segment's settling instant (|e| within "
+                     "2 % of the segment's initial error) to the segment's end; for a segment "
+                     "that never settles, from the end of its first overshoot lobe",
+    )

@@ -1,0 +1,114 @@
+"""The closed loop through the built FMUs: equality with the plain models, the paper's
+qualitative result, and the master's checks."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from cosim.fmu import FmuError, InterfaceError
+from cosim.master import OverrideError, RunConfig, parse_overrides, run_cosimulation
+from cosim.metrics import compute_metrics
+from cosim.plainloop import run_plain
+from cosim.tasks import Task
+
+
+@pytest.fixture(scope="module")
+def paper_runs(regulator_fmu, plant_fmu):
+    runs = {}
+    for kind in ("step", "harmonic"):
+        cfg = RunConfig(task=Task.paper(kind), duration=100.0)
+        runs[kind] = (run_cosimulation(regulator_fmu, plant_fmu, cfg, progress=False),
+                      run_plain(cfg))
+    return runs
+
+
+@pytest.mark.parametrize("kind", ["step", "harmonic"])
+def test_fmus_equal_the_plain_models(paper_runs, kind):
+    fmu, plain = paper_runs[kind]
+    assert fmu.completed and fmu.n == plain.n == 100_001
+    diff = np.nanmax(np.abs(fmu.data - plain.data))
+    assert diff <= 1e-12
+
+
+def test_jacobi_equals_the_plain_models_and_differs_from_gauss_seidel(regulator_fmu, plant_fmu):
+    cfg = RunConfig(task=Task.paper("step"), duration=5.0, coupling="jacobi")
+    fmu = run_cosimulation(regulator_fmu, plant_fmu, cfg, progress=False)
+    plain = run_plain(cfg)
+    assert np.max(np.abs(fmu.data - plain.data)) <= 1e-12
+    gs = run_plain(RunConfig(task=Task.paper("step"), duration=5.0))
+    assert 1e-6 < np.max(np.abs(fmu["y"] - gs["y"])) < 0.05  # one period of extra delay
+
+
+def test_step_result_is_the_papers_qualitative_result(paper_runs):
+    m = compute_metrics(paper_runs["step"][0])
+    # The error is removed after each step, with a small overshoot from saturation.
+    assert 0.05 < m.overshoot_m < 1.0
+    assert len(m.segment_end_errors_m) == 4
+    assert max(m.segment_end_errors_m) < 0.02
+    assert 0.1 < m.saturation_fraction < 0.6
+
+
+def test_harmonic_is_followed_after_the_transient(paper_runs):
+    res = paper_runs["harmonic"][0]
+    m = compute_metrics(res)
+    assert 0.0 < m.overshoot_m < 1.0
+    # With the paper's gains the law lags the task by about h T_r^2 du/dt / k
+    # (docs/results.md): about 0.1 m RMS on this plant, far below the 2.5 m amplitude.
+    assert m.rms_error_m < 0.15 and m.max_abs_error_m < 0.25
+    late = res.time > 30.0
+    assert np.max(np.abs(res["y_g"][late] - res["y"][late])) < 0.25
+
+
+def test_interface_errors_name_the_missing_variable(regulator_fmu, plant_fmu):
+    # The plant where the regulator should be: no y_g input, y is an output.
+    with pytest.raises(InterfaceError, match=r"missing Real input 'y_g'.*'y' is Real output"):
+        run_cosimulation(plant_fmu, plant_fmu, RunConfig(duration=0.01), progress=False)
+
+
+def test_overrides_are_checked(regulator_fmu, plant_fmu):
+    with pytest.raises(OverrideError, match=r"valid names: .*T_r.*k"):
+        run_cosimulation(regulator_fmu, plant_fmu,
+                         RunConfig(duration=0.01, regulator_parameters={"kk": "1"}), progress=False)
+    with pytest.raises(OverrideError, match="not a valid Real"):
+        run_cosimulation(regulator_fmu, plant_fmu,
+                         RunConfig(duration=0.01, plant_parameters={"m": "heavy"}), progress=False)
+    with pytest.raises(OverrideError, match="malformed"):
+        parse_overrides(["regulator.k"])
+    with pytest.raises(OverrideError, match="unknown FMU"):
+        parse_overrides(["ship.k=3"])
+
+
+def test_override_reaches_the_fmu(regulator_fmu, plant_fmu):
+    cfg = RunConfig(task=Task.paper("step"), duration=2.0, regulator_parameters={"k": 30.0},
+                    plant_parameters={"m_payload": 40.0, "t_payload": 0.0})
+    fmu = run_cosimulation(regulator_fmu, plant_fmu, cfg, progress=False)
+    assert np.max(np.abs(fmu.data - run_plain(cfg).data)) <= 1e-12
+
+
+def test_missing_or_corrupt_fmu(tmp_path, plant_fmu):
+    with pytest.raises(FmuError, match="does not exist"):
+        run_cosimulation(tmp_path / "nope.fmu", plant_fmu, RunConfig(duration=0.01),
+                         progress=False)
+    bad = tmp_path / "bad.fmu"
+    bad.write_bytes(b"not a zip")
+    with pytest.raises(FmuError, match="not an FMU"):
+        run_cosimulation(bad, plant_fmu, RunConfig(duration=0.01), progress=False)
+
+
+def test_failure_part_way_keeps_the_rows(regulator_fmu, plant_fmu, tmp_path):
+    csv = tmp_path / "out.csv"
+    cfg = RunConfig(task=Task.paper("step"), duration=40.0, plant_parameters={"F_break": 60.0})
+    res = run_cosimulation(regulator_fmu, plant_fmu, cfg, csv_path=csv, progress=False)
+    assert res.metadata["status"] == "failed"
+    assert "tether overload" in res.metadata["stop_reason"]
+    assert 25.0 < res.metadata["t_end_s"] < 40.0
+    rows = np.loadtxt(csv, delimiter=",", skiprows=1)
+    assert len(rows) == res.n and rows[-1, 0] == pytest.approx(res.metadata["t_end_s"])
+    assert np.array_equal(rows, res.data[: res.n])
+
+
+def test_time_grid_is_not_accumulated(regulator_fmu, plant_fmu):
+    cfg = RunConfig(duration=3.0, dt=0.001)
+    res = run_cosimulation(regulator_fmu, plant_fmu, cfg, progress=False)
+    assert np.array_equal(res.time, np.arange(3001) * 0.001)

@@ -1,0 +1,129 @@
+"""The discrete LFM law: hand-computed steps, conditional integration, limit to (16)."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from paramspec import ParameterError
+from regulator.law import LfmParameters, LfmRegulator
+
+
+def test_first_steps_by_hand():
+    p = LfmParameters(k=2.0, h=3.0, T_r=0.5, T_delta=0.1, u_min=-10.0, u_max=10.0)
+    law = LfmRegulator(p)
+    # step 0: e = 1, e_i = 0, chi_i = 0 -> u_hat = 2 * (1 + 4 * 0) + 0 = 2
+    assert law.step(1.0, 0.0) == pytest.approx(2.0, abs=1e-15)
+    assert (law.e, law.e_i, law.chi_i, law.saturated) == (1.0, 0.0, 0.0, False)
+    # update: chi = (2 / 0.25) * 0 - 3 * 2 = -6 ; e_i = 0.1 ; chi_i = -0.6
+    assert law.state == pytest.approx((0.1, -0.6), abs=1e-15)
+    # step 1: e = 0.5 -> u_hat = 2 * (0.5 + 4 * 0.1) - 0.6 = 1.2
+    assert law.step(1.0, 0.5) == pytest.approx(1.2, abs=1e-14)
+    assert law.e_i == pytest.approx(0.1) and law.chi_i == pytest.approx(-0.6)
+    # update: chi = 8 * 0.1 - 3 * 1.2 = -2.8 ; e_i = 0.15 ; chi_i = -0.88
+    assert law.state == pytest.approx((0.15, -0.88), abs=1e-14)
+
+
+def test_sigma_negative_mirrors_the_law():
+    a = LfmRegulator(LfmParameters(sigma=1.0))
+    b = LfmRegulator(LfmParameters(sigma=-1.0))
+    for k in range(500):
+        y = 0.01 * math.sin(0.01 * k)
+        assert b.step(0.0, y) == pytest.approx(-a.step(0.0, y), abs=1e-12)
+
+
+def test_saturation_clamps_and_holds_both_integrators():
+    law = LfmRegulator(LfmParameters(e_i0=0.3, chi_i0=-0.2))
+    u = law.step(-10.0, 0.0)  # e = -10 -> u_hat far below -1
+    assert u == -1.0 and law.saturated and law.u_hat < -1.0
+    assert law.state == (0.3, -0.2)
+    for _ in range(100):
+        law.step(5.0, 0.0)
+        assert law.saturated and law.u == 1.0
+    assert law.state == (0.3, -0.2)  # held, bit for bit
+    law.step(0.0, 0.0)  # u_hat = k (2/T_r) 0.3 - 0.2 = 7.24 - 0.2 > 1: still held
+    assert law.state == (0.3, -0.2)
+    law2 = LfmRegulator(LfmParameters(e_i0=0.0, chi_i0=0.5))
+    law2.step(0.01, 0.0)  # u_hat = 0.248 + 0.5, inside: integrates
+    assert not law2.saturated
+    assert law2.state[0] == pytest.approx(0.01 * 0.001)
+
+
+def test_outputs_use_integrators_before_update():
+    law = LfmRegulator()
+    law.step(0.01, 0.0)
+    before = law.state
+    law.step(0.01, 0.0)
+    assert law.e_i == before[0] and law.chi_i == before[1]
+
+
+def test_reset_restores_initial_conditions():
+    law = LfmRegulator(LfmParameters(e_i0=0.1, chi_i0=0.2))
+    for _ in range(10):
+        law.step(0.001, 0.0)
+    law.reset()
+    assert law.state == (0.1, 0.2)
+
+
+@pytest.mark.parametrize("name,value", [
+    ("k", 0.0), ("k", -1.0), ("h", -0.1), ("T_r", 0.0), ("T_delta", 0.0), ("sigma", 0.5),
+    ("k", math.nan), ("h", math.inf),
+])
+def test_invalid_parameters_name_themselves(name, value):
+    with pytest.raises(ParameterError, match=rf"parameter {name} = .* valid is"):
+        LfmRegulator(LfmParameters(**{name: value}))
+
+
+def test_u_limits_must_be_ordered():
+    with pytest.raises(ParameterError, match="u_min"):
+        LfmRegulator(LfmParameters(u_min=1.0, u_max=1.0))
+
+
+def test_discrete_law_reproduces_continuous_law_16():
+    """On y'' = b u (a known linear plant), the discrete law converges to law (16).
+
+    Law (16) with the plant gives a linear ODE in (y, y', u, u'). We integrate it with
+    scipy at tight tolerance and compare the Euler-discretised law at T_delta = 1e-4 s,
+    plant integrated exactly over each period, against it. The error must fall with
+    T_delta (first order) and be small.
+    """
+    import numpy as np
+    from scipy.integrate import solve_ivp
+    from scipy.linalg import expm
+
+    b, k, h, Tr = 2.0, 5.0, 6.0, 1.0
+    yg = lambda t: 0.5 * math.sin(0.7 * t)  # noqa: E731
+    yg_dd = lambda t: -0.5 * 0.49 * math.sin(0.7 * t)  # noqa: E731
+    yg_d = lambda t: 0.5 * 0.7 * math.cos(0.7 * t)  # noqa: E731
+
+    def rhs(t, x):
+        y, yd, u, ud = x
+        e, ed = yg(t) - y, yg_d(t) - yd
+        ydd = b * u
+        udd = -h * ud + k * (yg_dd(t) - ydd + 2 / Tr * ed + e / Tr**2)
+        return [yd, ydd, ud, udd]
+
+    # Initial conditions of the discrete law: e_i = chi_i = 0 and y = y_g(0) = 0,
+    # so u(0) = k e(0) = 0 and u'(0) = k e'(0) + k (2/T_r) e(0) + chi(0) = k y_g'(0).
+    T = 10.0
+    ref = solve_ivp(rhs, (0, T), [0.0, 0.0, 0.0, k * yg_d(0.0)], method="DOP853",
+                    rtol=1e-12, atol=1e-12, dense_output=True)
+
+    def discrete(dt):
+        law = LfmRegulator(LfmParameters(k=k, h=h, T_r=Tr, T_delta=dt, u_min=-1e9, u_max=1e9))
+        A = np.array([[0.0, 1.0], [0.0, 0.0]])
+        Phi = expm(A * dt)
+        gam = np.array([0.5 * dt * dt * b, dt * b])
+        x = np.zeros(2)
+        n = round(T / dt)
+        err = 0.0
+        for j in range(n):
+            u = law.step(yg(j * dt), x[0])
+            x = Phi @ x + gam * u
+            err = max(err, abs(x[0] - ref.sol((j + 1) * dt)[0]))
+        return err
+
+    e1, e2 = discrete(1e-3), discrete(5e-4)
+    assert e2 < 1e-3
+    assert 1.6 < e1 / e2 < 2.4  # first-order convergence to the continuous law
