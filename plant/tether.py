@@ -128,7 +128,7 @@ class TetherTable:
 
     The grid is uniform in ``q = d / d_s - ln(1 - d / d_taut)``: fine near the taut limit,
     where the force rises without bound, and about ``q_step d_s`` apart in depth where the
-    tether is slack (``d_s`` = 5 m). Above the
+    tether is slack (``d_s`` = 3 m). Above the
     shallowest node (``d_min``) and below the deepest (``d_max``) the spline continues
     linearly with its end slope in depth.
 
@@ -141,7 +141,7 @@ class TetherTable:
     __slots__ = ("_coef", "_dq", "_ds", "_dt", "_f_hi", "_f_lo", "_n", "_q0", "_slope_hi",
                  "_slope_lo", "cfg", "d_max", "d_min", "depths", "forces")
 
-    D_S = 5.0  # m, depth scale of the slack part of the grid
+    D_S = 3.0  # m, depth scale of the slack part of the grid
 
     def __init__(self, cfg: TetherConfig, depths: list[float], forces: list[float],
                  q0: float, dq: float) -> None:

@@ -20,18 +20,18 @@ def test_thrust_calibration():
     assert t.force(-1.0, 0.0) == pytest.approx(-126.0, rel=0.01)
     assert t.force(0.0, 0.3) == 0.0
     assert t.force(0.03, 0.0) == 0.0  # dead zone of the seal friction
-    # Thrust depends on the speed through the water. With the fitted curves the torque
-    # falls faster than the thrust with the advance ratio, so at a given voltage the motor
-    # speeds up and thrust grows with speed in the thrust direction (docs/model.md).
-    assert t.force(1.0, -0.5) < t.force(1.0, 0.0) < t.force(1.0, 0.5)
-    assert t.force(-1.0, 0.5) > t.force(-1.0, 0.0) > t.force(-1.0, -0.5)
+    assert t.force(0.08, 0.0) == 0.0  # ... up to |u| of about 0.09
+    # Thrust depends on the speed through the water: inflow along the thrust direction
+    # (advance ratio J > 0) weakens it, ahead and astern.
+    assert t.force(1.0, 0.5) < t.force(1.0, 0.0) < t.force(1.0, -0.5)
+    assert t.force(-1.0, -0.5) > t.force(-1.0, 0.0) > t.force(-1.0, 0.5)
 
 
 def test_alpha2_range_is_the_documented_one():
     t = Thruster()
     lo, hi = alpha2_range_from_map(lambda u, v: t.dforce_du(u, v) / 100.0)
-    # docs/model.md: [0.268, 1.080] s^2/m against the paper's [0.22, 0.98].
-    assert lo == pytest.approx(0.268, abs=0.002) and hi == pytest.approx(1.080, abs=0.005)
+    # docs/model.md: [0.297, 1.052] s^2/m against the paper's [0.22, 0.98].
+    assert lo == pytest.approx(0.297, abs=0.002) and hi == pytest.approx(1.052, abs=0.005)
 
 
 @pytest.mark.parametrize("depth,expected", [(7.5, 20.0), (10.0, 40.0), (12.5, 90.0)])
@@ -42,21 +42,18 @@ def test_tether_magnitudes(depth, expected):
 
 
 def test_tether_table_matches_the_direct_solution_between_nodes():
+    """Midpoints of every interval (the worst place for a spline) up to 5 kN: within 1 %."""
     cfg = TetherConfig()
     table = tether_table(cfg)
     guess, checked = None, 0
-    # midpoints (the worst place for a spline) from the taut end upward, down to 1 kN
-    for j in range(len(table.depths) - 2, 0, -1):
+    for j in range(len(table.depths) - 2, -1, -1):  # from the taut end up, continuing
         mid = 0.5 * (table.depths[j] + table.depths[j + 1])
-        if table.forces[j + 1] > 5000 and checked == 0:
-            continue
         sol = solve_tether(cfg, mid, guess)
         guess = (sol.tension_stern, sol.theta_stern)
-        assert table.force(mid) == pytest.approx(sol.F_c, rel=0.01), mid
-        checked += 1
-        if j % 3:
-            continue
-    assert checked > 20
+        if table.forces[j + 1] <= 5000.0:
+            assert table.force(mid) == pytest.approx(sol.F_c, rel=0.01), mid
+            checked += 1
+    assert checked > 40 and table.d_min < 2.0  # shallower, the force continues linearly
 
 
 def test_tether_stiffens_and_overload_is_reported():

@@ -78,6 +78,6 @@ def test_cli_tune_plant():
     out = _cli("tune", "--plant", "--json")
     assert out.returncode == 0, out.stderr
     js = json.loads(out.stdout)
-    # The model's own map (docs/model.md): alpha_2 in about [0.268, 1.08] s^2/m.
-    assert 0.2 < js["alpha2_min"] < 0.3 and 0.9 < js["alpha2_max"] < 1.2
+    # The model's own map (docs/model.md): alpha_2 in about [0.297, 1.052] s^2/m.
+    assert 0.28 < js["alpha2_min"] < 0.31 and 1.0 < js["alpha2_max"] < 1.1
     assert js["sigma"] == 1.0 and js["k_min"] < js["k"] < js["k_max"]
