@@ -16,11 +16,11 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
 
-from fmpy_driver import open_slave  # noqa: E402
+from fmpy_driver import open_slave
 
-from cosim.build import build_fmu  # noqa: E402
-from plant.rov import RovModel  # noqa: E402
-from regulator.law import LfmRegulator  # noqa: E402
+from cosim.build import build_fmu
+from plant.rov import RovModel
+from regulator.law import LfmRegulator
 
 
 def _median_us(fn, n: int, reps: int = 5) -> float:
