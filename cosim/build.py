@@ -13,7 +13,11 @@ from __future__ import annotations
 import hashlib
 import importlib
 import io
+import shutil
+import site
+import subprocess
 import sys
+import sysconfig
 import tempfile
 import uuid
 import zipfile
@@ -23,9 +27,15 @@ from xml.etree import ElementTree as ET
 
 from paramspec import specs
 
-__all__ = ["FMU_NAMES", "FmuSource", "build_all", "build_fmu", "fmu_is_current", "source_hash"]
+__all__ = [
+    "FMU_NAMES", "BuildError", "FmuSource", "build_all", "build_fmu", "compile_shim",
+    "fmu_is_current", "source_hash",
+]
 
 ROOT = Path(__file__).resolve().parent.parent
+SHIM_SOURCE = Path(__file__).resolve().parent / "shim" / "fmu_shim.c"
+#: Inside the archive: site-packages folders of the build interpreter, for C hosts.
+PYTHON_PATHS_ENTRY = "resources/python_paths.txt"
 #: Inside the archive: the hash of the sources it was built from.
 SOURCE_HASH_ENTRY = "resources/source_hash.txt"
 _ZIP_TIME = (1980, 1, 1, 0, 0, 0)
@@ -70,7 +80,7 @@ class FmuSource:
 
     def files(self) -> list[Path]:
         """Every source file the FMU is built from, sorted."""
-        out = [Path(__file__).resolve()]
+        out = [Path(__file__).resolve(), SHIM_SOURCE]
         for pkg in self.packages:
             out += [p for p in pkg.rglob("*.py") if "__pycache__" not in p.parts]
         return sorted(set(out))
@@ -171,6 +181,50 @@ def _complete_model_description(xml: bytes, src: FmuSource) -> ET.Element:
     return root
 
 
+class BuildError(RuntimeError):
+    """The FMU could not be built (e.g. no C compiler)."""
+
+
+def _libpython() -> Path:
+    libdir = Path(sysconfig.get_config_var("LIBDIR") or "")
+    name = sysconfig.get_config_var("INSTSONAME") or sysconfig.get_config_var("LDLIBRARY") or ""
+    lib = libdir / name
+    if not (sysconfig.get_config_var("Py_ENABLE_SHARED") and lib.is_file()):
+        raise BuildError(
+            f"the build interpreter has no shared libpython ({lib}): C hosts could not run the "
+            "FMUs; use a Python built with --enable-shared")
+    return lib
+
+
+def compile_shim(model_identifier: str, dest: Path) -> None:
+    """Compile the FMI shim (cosim/shim/fmu_shim.c) for ``model_identifier`` into ``dest``.
+
+    The shim is the FMU's binary; it forwards to pythonfmu's binary, renamed
+    ``<model_identifier>_pythonfmu.so``, and records this interpreter's libpython and
+    home for hosts that are not Python programs.
+    """
+    import fmpy
+
+    cc = shutil.which("gcc") or shutil.which("cc")
+    if cc is None:
+        raise BuildError("a C compiler (gcc) is needed to build the FMUs: apt-get install gcc")
+    include = Path(fmpy.__file__).parent / "c-code"
+    cmd = [
+        cc, "-shared", "-fPIC", "-O2", "-Wall", "-std=gnu11", f"-I{include}",
+        f'-DSHIM_LIBPYTHON="{_libpython()}"', f'-DSHIM_PYTHONHOME="{sys.base_prefix}"',
+        f'-DSHIM_INNER="{model_identifier}_pythonfmu.so"',
+        "-o", str(dest), str(SHIM_SOURCE), "-lpthread", "-ldl",
+    ]
+    out = subprocess.run(cmd, capture_output=True, text=True)
+    if out.returncode != 0:
+        raise BuildError(f"compiling the FMU shim failed:\n{out.stderr}")
+
+
+def _site_paths() -> str:
+    paths = [*site.getsitepackages(), site.getusersitepackages()]
+    return "".join(p + "\n" for p in paths if Path(p).is_dir())
+
+
 def _serialize(root: ET.Element) -> bytes:
     ET.indent(root, space="  ")
     return ET.tostring(root, encoding="UTF-8", xml_declaration=True) + b"\n"
@@ -209,9 +263,17 @@ def build_fmu(name: str, dest_dir: Path) -> Path:
             entries = {
                 i.filename: z.read(i) for i in z.infolist()
                 if not i.is_dir() and "__pycache__" not in i.filename
+                and not i.filename.startswith("binaries/win64/")
             }
+        # pythonfmu's binary moves aside; the shim takes its name.
+        binary = f"binaries/linux64/{name}.so"
+        entries[f"binaries/linux64/{name}_pythonfmu.so"] = entries.pop(binary)
+        shim = Path(tmp) / "shim.so"
+        compile_shim(name, shim)
+        entries[binary] = shim.read_bytes()
     root = _complete_model_description(entries.pop("modelDescription.xml"), src)
     entries[SOURCE_HASH_ENTRY] = (source_hash(src) + "\n").encode()
+    entries[PYTHON_PATHS_ENTRY] = _site_paths().encode()
     # The GUID names the content: hash everything with the GUID left blank.
     root.set("guid", "")
     h = hashlib.sha256(_serialize(root))

@@ -7,7 +7,6 @@ calls the ctypes function pointers of the FMU binary directly with preallocated 
 
 from __future__ import annotations
 
-import ctypes
 import shutil
 import tempfile
 import zipfile
@@ -22,7 +21,6 @@ from fmpy.fmi2 import (
     fmi2CallbackFunctions,
     fmi2CallbackLoggerTYPE,
 )
-from fmpy.logging import addLoggerProxy
 
 __all__ = ["FmuError", "FmuInstance", "InterfaceError", "Port", "extract_safely"]
 
@@ -123,11 +121,13 @@ class FmuInstance:
     def instantiate(self, start_time: float, parameters: dict[str, float | bool | int]) -> None:
         """Instantiate, set ``parameters`` and initialize at ``start_time`` (s)."""
         # The FMU allocates its component through these callbacks: they must be libc's.
+        # No fmpy logger proxy: it keeps one process-wide pointer to the last Python
+        # logger given to it, which dangles once this instance is gone. Our FMUs pass
+        # messages already formatted ('%' doubled); others' printf arguments are lost.
         self._callbacks = fmi2CallbackFunctions()
         self._callbacks.logger = fmi2CallbackLoggerTYPE(self._on_log)
         self._callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
         self._callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        addLoggerProxy(ctypes.byref(self._callbacks))
         slave = FMU2Slave(
             guid=self.md.guid, unzipDirectory=str(self._dir),
             modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=self.name,
@@ -156,7 +156,7 @@ class FmuInstance:
         self.component = slave.component
 
     def _on_log(self, env, instance, status, category, message) -> None:
-        text = message.decode("utf-8", "replace") if message else ""
+        text = message.decode("utf-8", "replace").replace("%%", "%") if message else ""
         self.log.append(f"[{_STATUS.get(status, status)}] {text}")
 
     def _call(self, fn, what: str) -> None:

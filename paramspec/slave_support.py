@@ -8,6 +8,8 @@ getter or setter, built once, so a call costs a dict lookup and a function call.
 from __future__ import annotations
 
 import math
+import sys
+from pathlib import Path
 from typing import Any
 
 from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
@@ -19,7 +21,23 @@ from paramspec import ParameterError, specs
 __all__ = ["AccessTables", "check_step", "register_parameters"]
 
 
-def register_parameters(slave: Fmi2Slave, params_cls: type, prefix: str = "") -> list[str]:
+def _add_build_site_packages() -> None:
+    """Append the build interpreter's site-packages (numpy, scipy) to ``sys.path``.
+
+    A C host's embedded interpreter knows only its standard library; appended last, these
+    folders never shadow what a Python host already provides.
+    """
+    listing = Path(__file__).resolve().parent.parent / "python_paths.txt"
+    if listing.is_file():
+        for line in listing.read_text().splitlines():
+            if line and line not in sys.path:
+                sys.path.append(line)
+
+
+_add_build_site_packages()
+
+
+def register_parameters(slave: Fmi2Slave, params_cls: type) -> list[str]:
     """Register every :func:`paramspec.param` field of ``params_cls`` as a fixed parameter.
 
     The slave gets one attribute per parameter holding its default; the variable's
@@ -71,6 +89,72 @@ class AccessTables:
                 self.bool_get[vr] = var.getter
 
 
+def _refuse(slave: Fmi2Slave, vrs, kind: str, table: dict) -> None:
+    bad = [vr for vr in vrs if vr not in table]
+    log_error(slave, f"value reference(s) {bad} are not {kind} variables of {type(slave).__name__}"
+                     " that can be accessed this way")
+
+
+# The FMI get/set entry points, shared by the adapters (assigned in their class bodies).
+# Each slave provides ``_tables`` (AccessTables), ``_initialized`` and ``_inputs_changed()``.
+# Unknown or mistyped value references log an error (the shim turns that into
+# fmi2Error) instead of raising, which pythonfmu would report as fmi2Fatal and which
+# would destroy the instance.
+
+def get_real(self, vrs):
+    get = self._tables.real_get
+    try:
+        return [get[vr]() for vr in vrs]
+    except KeyError:
+        _refuse(self, vrs, "Real", get)
+        return [0.0] * len(vrs)
+
+
+def get_boolean(self, vrs):
+    get = self._tables.bool_get
+    try:
+        return [get[vr]() for vr in vrs]
+    except KeyError:
+        _refuse(self, vrs, "Boolean", get)
+        return [False] * len(vrs)
+
+
+def set_real(self, vrs, values):
+    tables = self._tables
+    for vr, value in zip(vrs, values, strict=False):
+        setter = tables.real_set.get(vr)
+        if setter is None:
+            _refuse(self, [vr], "settable Real", tables.real_set)
+        elif self._initialized and vr in tables.fixed:
+            log_error(self, f"parameter {self.vars[vr].name} is fixed: it cannot be set after "
+                            "initialization")
+        else:
+            setter(value)
+    self._inputs_changed()
+
+
+def get_integer(self, vrs):
+    _refuse(self, vrs, "Integer", {})
+    return [0] * len(vrs)
+
+
+def get_string(self, vrs):
+    _refuse(self, vrs, "String", {})
+    return [""] * len(vrs)
+
+
+def set_integer(self, vrs, values):
+    _refuse(self, vrs, "Integer", {})
+
+
+def set_boolean(self, vrs, values):
+    _refuse(self, vrs, "settable Boolean", {})
+
+
+def set_string(self, vrs, values):
+    _refuse(self, vrs, "String", {})
+
+
 def check_step(step_size: float, T_delta: float) -> int | str:
     """Number of internal periods in a communication step, or an error message.
 
@@ -92,4 +176,7 @@ def log_error(slave: Fmi2Slave, message: str) -> None:
     slave.log(message, Fmi2Status.error)
 
 
-__all__ += ["ParameterError", "log_error", "params_from"]
+__all__ += [
+    "ParameterError", "get_boolean", "get_integer", "get_real", "get_string", "log_error",
+    "params_from", "set_boolean", "set_integer", "set_real", "set_string",
+]

@@ -16,6 +16,7 @@ from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
 from pythonfmu.enums import Fmi2Status
 from pythonfmu.variables import Boolean
 
+from paramspec import slave_support as support
 from paramspec.slave_support import (
     AccessTables,
     ParameterError,
@@ -62,6 +63,7 @@ class RovPlant(Fmi2Slave):
         ))
         self._tables = AccessTables(self)
         self._failed = None
+        self._initialized = False
         self._clamp_reported = False
 
     def _output(self, name):
@@ -77,6 +79,7 @@ class RovPlant(Fmi2Slave):
             self._failed = str(exc)
             log_error(self, self._failed)
             return
+        self._initialized = True
         self._set_u(self.u)
 
     def _set_u(self, u):
@@ -109,23 +112,18 @@ class RovPlant(Fmi2Slave):
             return False
         return True
 
-    def get_real(self, vrs):
-        get = self._tables.real_get
-        return [get[vr]() for vr in vrs]
-
-    def get_boolean(self, vrs):
-        get = self._tables.bool_get
-        return [get[vr]() for vr in vrs]
-
-    def set_real(self, vrs, values):
-        tables = self._tables
-        for vr, value in zip(vrs, values, strict=False):
-            if self._model is not None and vr in tables.fixed:
-                log_error(self, f"parameter {self.vars[vr].name} is fixed after initialization")
-                continue
-            tables.real_set[vr](value)
-        if self._model is not None:
+    def _inputs_changed(self):
+        if self._initialized:
             self._set_u(self.u)
+
+    get_real = support.get_real
+    get_boolean = support.get_boolean
+    set_real = support.set_real
+    get_integer = support.get_integer
+    get_string = support.get_string
+    set_integer = support.set_integer
+    set_boolean = support.set_boolean
+    set_string = support.set_string
 
 
 PARAMETERS = RovParameters

@@ -14,6 +14,7 @@ import math
 from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
 from pythonfmu.variables import Boolean
 
+from paramspec import slave_support as support
 from paramspec.slave_support import (
     AccessTables,
     ParameterError,
@@ -99,22 +100,17 @@ class Regulator(Fmi2Slave):
             law.evaluate(y_g, y)
         return True
 
-    def get_real(self, vrs):
-        get = self._tables.real_get
-        return [get[vr]() for vr in vrs]
-
-    def get_boolean(self, vrs):
-        get = self._tables.bool_get
-        return [get[vr]() for vr in vrs]
-
-    def set_real(self, vrs, values):
-        tables = self._tables
-        for vr, value in zip(vrs, values, strict=False):
-            if self._initialized and vr in tables.fixed:
-                log_error(self, f"parameter {self.vars[vr].name} is fixed after initialization")
-                continue
-            tables.real_set[vr](value)
+    def _inputs_changed(self):
         self._law.evaluate(self.y_g, self.y)
+
+    get_real = support.get_real
+    get_boolean = support.get_boolean
+    set_real = support.set_real
+    get_integer = support.get_integer
+    get_string = support.get_string
+    set_integer = support.set_integer
+    set_boolean = support.set_boolean
+    set_string = support.set_string
 
 
 #: Read by the build step to complete the model description (units, ranges).

@@ -62,9 +62,8 @@ def test_out_of_range_u_is_clamped_and_nonfinite_is_an_error(plant_fmu):
         s.setReal([vr["u"]], [3.0])
         assert s.getReal([vr["F_p"]])[0] == pytest.approx(RovModel().thruster_force(1.0))
         s.doStep(0.0, 0.001)
-        s.setReal([vr["u"]], [math.nan])
-        with pytest.raises(FMICallException, match="status 2"):
-            s.doStep(0.001, 0.001)
+        with pytest.raises(FMICallException, match="status 3"):
+            s.setReal([vr["u"]], [math.nan])
 
 
 def test_tether_overload_fails_the_step_and_sets_the_flag(plant_fmu):

@@ -97,7 +97,7 @@ def test_long_communication_step_runs_internal_periods(regulator_fmu):
 
 def test_step_not_a_multiple_of_T_delta_is_refused(regulator_fmu):
     with open_slave(regulator_fmu) as (s, _):
-        with pytest.raises(FMICallException, match="status 2"):
+        with pytest.raises(FMICallException, match="status 3"):
             s.doStep(0.0, 0.0015)
 
 
@@ -125,7 +125,7 @@ def test_runs_in_a_host_without_the_project(regulator_fmu, tmp_path):
         import sys, importlib.util
         # Drop the editable-install finder and every path into the project.
         sys.meta_path[:] = [f for f in sys.meta_path if "editable" not in repr(f).lower()]
-        sys.path[:] = [p for p in sys.path if p not in ("", ".") and not p.startswith({root!r})]
+        sys.path[:] = [p for p in sys.path if p not in ("", ".", {root!r})]
         for mod in ("regulator", "paramspec"):
             assert importlib.util.find_spec(mod) is None, mod + " importable outside the FMU"
         sys.path.append({root + "/tests"!r})

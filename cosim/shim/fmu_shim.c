@@ -1,0 +1,279 @@
+/*
+ * FMI 2.0 co-simulation shim in front of pythonfmu's binary.
+ *
+ * pythonfmu 0.7's binary (1) does not link libpython, so a host that is not a Python
+ * program cannot load it, and (2) reports every failure of the Python slave either as
+ * fmi2Discard (doStep returned False) or as fmi2Fatal (an exception, which also destroys
+ * the instance). This library is the FMU's binary: it forwards every FMI call to the
+ * pythonfmu binary bundled beside it and
+ *
+ *  - in a host without an embedded Python, loads the build interpreter's libpython with
+ *    RTLD_GLOBAL and pins the interpreter's home before pythonfmu starts it, so that
+ *    Python neither fails on missing symbols nor picks another installation's standard
+ *    library from the host's PATH;
+ *  - returns fmi2Error from any call during which the slave logged an fmi2Error message
+ *    (that is how the Python adapters report bad parameters, bad inputs and calls out
+ *    of order), and refuses further calls after an fmi2Fatal instead of crashing;
+ *  - always passes warnings and errors to the host's logger: pythonfmu's binary drops
+ *    every message, errors included, unless debug logging is on, so the inner instance
+ *    runs with logging on and this shim applies the host's loggingOn to OK-level
+ *    messages only.
+ *
+ * Configuration is compiled in: SHIM_LIBPYTHON, SHIM_PYTHONHOME, SHIM_INNER.
+ */
+#define _GNU_SOURCE
+#include <dlfcn.h>
+#include <pthread.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <wchar.h>
+
+#include "fmi2Functions.h"
+
+typedef struct {
+    fmi2Component inner;
+    fmi2CallbackFunctions host;
+    fmi2CallbackFunctions mine;
+    int error_logged;
+    int dead;
+    int host_logging; /* the host's loggingOn: gates messages below fmi2Warning */
+} Wrap;
+
+static void *inner_lib;
+static char load_error[8192];
+static pthread_once_t load_once = PTHREAD_ONCE_INIT;
+
+#define INNER(name) static name##TYPE *p_##name;
+INNER(fmi2GetTypesPlatform) INNER(fmi2GetVersion) INNER(fmi2SetDebugLogging)
+INNER(fmi2Instantiate) INNER(fmi2FreeInstance) INNER(fmi2SetupExperiment)
+INNER(fmi2EnterInitializationMode) INNER(fmi2ExitInitializationMode) INNER(fmi2Terminate)
+INNER(fmi2Reset) INNER(fmi2GetReal) INNER(fmi2GetInteger) INNER(fmi2GetBoolean)
+INNER(fmi2GetString) INNER(fmi2SetReal) INNER(fmi2SetInteger) INNER(fmi2SetBoolean)
+INNER(fmi2SetString) INNER(fmi2GetFMUstate) INNER(fmi2SetFMUstate) INNER(fmi2FreeFMUstate)
+INNER(fmi2SerializedFMUstateSize) INNER(fmi2SerializeFMUstate) INNER(fmi2DeSerializeFMUstate)
+INNER(fmi2GetDirectionalDerivative) INNER(fmi2SetRealInputDerivatives)
+INNER(fmi2GetRealOutputDerivatives) INNER(fmi2DoStep) INNER(fmi2CancelStep)
+INNER(fmi2GetStatus) INNER(fmi2GetRealStatus) INNER(fmi2GetIntegerStatus)
+INNER(fmi2GetBooleanStatus) INNER(fmi2GetStringStatus)
+
+static void prepare_python(void)
+{
+    /* A Python host (fmpy, libcosimpy, ecospy...) already has the interpreter. */
+    if (dlsym(RTLD_DEFAULT, "Py_IsInitialized") != NULL)
+        return;
+    void *py = dlopen(SHIM_LIBPYTHON, RTLD_NOW | RTLD_GLOBAL);
+    if (py == NULL)
+        return; /* reported when the inner library fails to load */
+    int (*is_init)(void) = (int (*)(void))dlsym(py, "Py_IsInitialized");
+    void (*set_home)(const wchar_t *) = (void (*)(const wchar_t *))dlsym(py, "Py_SetPythonHome");
+    if (is_init != NULL && set_home != NULL && !is_init()) {
+        static wchar_t home[4096];
+        mbstowcs(home, SHIM_PYTHONHOME, sizeof home / sizeof home[0] - 1);
+        set_home(home);
+    }
+}
+
+static void load_inner(void)
+{
+    Dl_info info;
+    char path[4096];
+    prepare_python();
+    if (!dladdr((void *)&load_inner, &info) || info.dli_fname == NULL) {
+        snprintf(load_error, sizeof load_error, "cannot locate the FMU binary");
+        return;
+    }
+    snprintf(path, sizeof path, "%s", info.dli_fname);
+    char *slash = strrchr(path, '/');
+    if (slash == NULL) {
+        snprintf(load_error, sizeof load_error, "cannot locate the FMU binary");
+        return;
+    }
+    snprintf(slash + 1, sizeof path - (size_t)(slash + 1 - path), "%s", SHIM_INNER);
+    inner_lib = dlopen(path, RTLD_NOW | RTLD_LOCAL);
+    if (inner_lib == NULL) {
+        snprintf(load_error, sizeof load_error, "cannot load %s: %s", path, dlerror());
+        return;
+    }
+#define LOAD(name) p_##name = (name##TYPE *)dlsym(inner_lib, #name);
+    LOAD(fmi2GetTypesPlatform) LOAD(fmi2GetVersion) LOAD(fmi2SetDebugLogging)
+    LOAD(fmi2Instantiate) LOAD(fmi2FreeInstance) LOAD(fmi2SetupExperiment)
+    LOAD(fmi2EnterInitializationMode) LOAD(fmi2ExitInitializationMode) LOAD(fmi2Terminate)
+    LOAD(fmi2Reset) LOAD(fmi2GetReal) LOAD(fmi2GetInteger) LOAD(fmi2GetBoolean)
+    LOAD(fmi2GetString) LOAD(fmi2SetReal) LOAD(fmi2SetInteger) LOAD(fmi2SetBoolean)
+    LOAD(fmi2SetString) LOAD(fmi2GetFMUstate) LOAD(fmi2SetFMUstate) LOAD(fmi2FreeFMUstate)
+    LOAD(fmi2SerializedFMUstateSize) LOAD(fmi2SerializeFMUstate) LOAD(fmi2DeSerializeFMUstate)
+    LOAD(fmi2GetDirectionalDerivative) LOAD(fmi2SetRealInputDerivatives)
+    LOAD(fmi2GetRealOutputDerivatives) LOAD(fmi2DoStep) LOAD(fmi2CancelStep)
+    LOAD(fmi2GetStatus) LOAD(fmi2GetRealStatus) LOAD(fmi2GetIntegerStatus)
+    LOAD(fmi2GetBooleanStatus) LOAD(fmi2GetStringStatus)
+    if (p_fmi2Instantiate == NULL || p_fmi2DoStep == NULL) {
+        snprintf(load_error, sizeof load_error, "%s is not an FMI 2.0 library", path);
+        dlclose(inner_lib);
+        inner_lib = NULL;
+    }
+}
+
+static void wrap_logger(fmi2ComponentEnvironment env, fmi2String instance, fmi2Status status,
+                        fmi2String category, fmi2String message, ...)
+{
+    Wrap *w = (Wrap *)env;
+    char text[4096], escaped[8192];
+    va_list args;
+    va_start(args, message);
+    vsnprintf(text, sizeof text, message ? message : "", args);
+    va_end(args);
+    if (status >= fmi2Error)
+        w->error_logged = 1;
+    if (w->host.logger == NULL || !(w->host_logging || status >= fmi2Warning))
+        return;
+    /* Forward the formatted text as the format itself, '%' doubled: correct for hosts that
+     * format the message and readable for hosts (ctypes callbacks) that cannot. */
+    size_t j = 0;
+    for (size_t i = 0; text[i] != '\0' && j + 2 < sizeof escaped; i++) {
+        if (text[i] == '%')
+            escaped[j++] = '%';
+        escaped[j++] = text[i];
+    }
+    escaped[j] = '\0';
+    w->host.logger(w->host.componentEnvironment, instance, status, category, escaped);
+}
+
+static void say(Wrap *w, fmi2Status status, const char *text)
+{
+    if (w->host.logger != NULL) /* text has no '%' */
+        w->host.logger(w->host.componentEnvironment, "", status, "logStatusError", text);
+}
+
+/* The status a call returns: fmi2Error if the slave logged an error during it. */
+static fmi2Status settle(Wrap *w, fmi2Status s)
+{
+    if (s == fmi2Fatal)
+        w->dead = 1;
+    if (w->error_logged && s < fmi2Error)
+        s = fmi2Error;
+    return s;
+}
+
+#define GUARD(c)                                                                           \
+    Wrap *w = (Wrap *)(c);                                                                 \
+    if (w == NULL)                                                                         \
+        return fmi2Error;                                                                  \
+    if (w->dead) {                                                                         \
+        say(w, fmi2Error, "call refused: the instance failed fatally before");            \
+        return fmi2Error;                                                                  \
+    }                                                                                      \
+    w->error_logged = 0;
+
+const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
+const char *fmi2GetVersion(void) { return fmi2Version; }
+
+fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid,
+                              fmi2String resources, const fmi2CallbackFunctions *functions,
+                              fmi2Boolean visible, fmi2Boolean loggingOn)
+{
+    if (functions == NULL || functions->allocateMemory == NULL || functions->freeMemory == NULL)
+        return NULL;
+    pthread_once(&load_once, load_inner);
+    if (inner_lib == NULL) {
+        if (functions->logger != NULL)
+            functions->logger(functions->componentEnvironment, name, fmi2Fatal, "logStatusFatal",
+                              "%s", load_error); /* the host's own callbacks: may format */
+        return NULL;
+    }
+    Wrap *w = (Wrap *)calloc(1, sizeof(Wrap));
+    if (w == NULL)
+        return NULL;
+    w->host = *functions;
+    w->mine = *functions;
+    w->mine.logger = wrap_logger;
+    w->mine.componentEnvironment = w;
+    w->host_logging = loggingOn;
+    w->inner = p_fmi2Instantiate(name, type, guid, resources, &w->mine, visible, fmi2True);
+    if (w->inner == NULL) {
+        free(w);
+        return NULL;
+    }
+    return w;
+}
+
+void fmi2FreeInstance(fmi2Component c)
+{
+    Wrap *w = (Wrap *)c;
+    if (w == NULL)
+        return;
+    p_fmi2FreeInstance(w->inner);
+    free(w);
+}
+
+#define FORWARD(name, params, args)                                                        \
+    fmi2Status name params                                                                 \
+    {                                                                                      \
+        GUARD(c)                                                                           \
+        if (p_##name == NULL)                                                              \
+            return fmi2Error;                                                              \
+        return settle(w, p_##name args);                                                   \
+    }
+
+fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t n, const fmi2String cats[])
+{
+    GUARD(c)
+    w->host_logging = on;
+    return settle(w, p_fmi2SetDebugLogging(w->inner, fmi2True, n, cats));
+}
+FORWARD(fmi2SetupExperiment, (fmi2Component c, fmi2Boolean tolDef, fmi2Real tol, fmi2Real start,
+                              fmi2Boolean stopDef, fmi2Real stop),
+        (w->inner, tolDef, tol, start, stopDef, stop))
+FORWARD(fmi2EnterInitializationMode, (fmi2Component c), (w->inner))
+FORWARD(fmi2ExitInitializationMode, (fmi2Component c), (w->inner))
+FORWARD(fmi2Terminate, (fmi2Component c), (w->inner))
+FORWARD(fmi2Reset, (fmi2Component c), (w->inner))
+FORWARD(fmi2GetReal, (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Real v[]),
+        (w->inner, vr, n, v))
+FORWARD(fmi2GetInteger, (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Integer v[]),
+        (w->inner, vr, n, v))
+FORWARD(fmi2GetBoolean, (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Boolean v[]),
+        (w->inner, vr, n, v))
+FORWARD(fmi2GetString, (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2String v[]),
+        (w->inner, vr, n, v))
+FORWARD(fmi2SetReal, (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Real v[]),
+        (w->inner, vr, n, v))
+FORWARD(fmi2SetInteger,
+        (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Integer v[]),
+        (w->inner, vr, n, v))
+FORWARD(fmi2SetBoolean,
+        (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Boolean v[]),
+        (w->inner, vr, n, v))
+FORWARD(fmi2SetString, (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2String v[]),
+        (w->inner, vr, n, v))
+FORWARD(fmi2GetFMUstate, (fmi2Component c, fmi2FMUstate *s), (w->inner, s))
+FORWARD(fmi2SetFMUstate, (fmi2Component c, fmi2FMUstate s), (w->inner, s))
+FORWARD(fmi2FreeFMUstate, (fmi2Component c, fmi2FMUstate *s), (w->inner, s))
+FORWARD(fmi2SerializedFMUstateSize, (fmi2Component c, fmi2FMUstate s, size_t *size),
+        (w->inner, s, size))
+FORWARD(fmi2SerializeFMUstate, (fmi2Component c, fmi2FMUstate s, fmi2Byte b[], size_t size),
+        (w->inner, s, b, size))
+FORWARD(fmi2DeSerializeFMUstate, (fmi2Component c, const fmi2Byte b[], size_t size, fmi2FMUstate *s),
+        (w->inner, b, size, s))
+FORWARD(fmi2GetDirectionalDerivative,
+        (fmi2Component c, const fmi2ValueReference u[], size_t nu, const fmi2ValueReference z[],
+         size_t nz, const fmi2Real dv[], fmi2Real dz[]),
+        (w->inner, u, nu, z, nz, dv, dz))
+FORWARD(fmi2SetRealInputDerivatives,
+        (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Integer o[],
+         const fmi2Real v[]),
+        (w->inner, vr, n, o, v))
+FORWARD(fmi2GetRealOutputDerivatives,
+        (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Integer o[], fmi2Real v[]),
+        (w->inner, vr, n, o, v))
+FORWARD(fmi2DoStep, (fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean noSet), (w->inner, t, h, noSet))
+FORWARD(fmi2CancelStep, (fmi2Component c), (w->inner))
+FORWARD(fmi2GetStatus, (fmi2Component c, const fmi2StatusKind k, fmi2Status *v), (w->inner, k, v))
+FORWARD(fmi2GetRealStatus, (fmi2Component c, const fmi2StatusKind k, fmi2Real *v), (w->inner, k, v))
+FORWARD(fmi2GetIntegerStatus, (fmi2Component c, const fmi2StatusKind k, fmi2Integer *v),
+        (w->inner, k, v))
+FORWARD(fmi2GetBooleanStatus, (fmi2Component c, const fmi2StatusKind k, fmi2Boolean *v),
+        (w->inner, k, v))
+FORWARD(fmi2GetStringStatus, (fmi2Component c, const fmi2StatusKind k, fmi2String *v),
+        (w->inner, k, v))
