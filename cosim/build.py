@@ -52,6 +52,8 @@ UNIT_BASES: dict[str, dict[str, int]] = {
     "1/m": {"m": -1},
     "1/s": {"s": -1},
     "s": {"s": 1},
+    "Hz": {"s": -1},
+    "rad": {"rad": 1},
     "kg": {"kg": 1},
     "kg/m3": {"kg": 1, "m": -3},
     "N": {"kg": 1, "m": 1, "s": -2},
@@ -94,6 +96,9 @@ SOURCES: dict[str, FmuSource] = {
     "RovPlant": FmuSource(
         "RovPlant", ROOT / "plant" / "slave_rovplant.py", (ROOT / "plant", ROOT / "paramspec"),
     ),
+    "Task": FmuSource(
+        "Task", ROOT / "cosim" / "slave_task.py", (ROOT / "cosim", ROOT / "paramspec"),
+    ),
 }
 FMU_NAMES = tuple(SOURCES)
 
@@ -123,7 +128,8 @@ def _variable_metadata(src: FmuSource) -> tuple[dict[str, str], dict[str, tuple[
     module = importlib.import_module(src.module)
     units = dict(module.UNITS)
     ranges: dict[str, tuple[float | None, float | None]] = dict(module.RANGES)
-    for name, (spec, _default) in specs(module.PARAMETERS).items():
+    declared = specs(module.PARAMETERS) if module.PARAMETERS is not None else {}
+    for name, (spec, _default) in declared.items():
         units[name] = spec.unit
         lo = None if spec.lo_open else spec.lo
         hi = None if spec.hi_open else spec.hi
@@ -144,6 +150,13 @@ def _complete_model_description(xml: bytes, src: FmuSource) -> ET.Element:
     for index, sv in enumerate(variables.findall("ScalarVariable"), start=1):
         name = sv.get("name")
         real = sv.find("Real")
+        integer = sv.find("Integer")
+        if integer is not None and name in ranges:
+            lo, hi = ranges[name]
+            if lo is not None:
+                integer.set("min", str(int(lo)))
+            if hi is not None:
+                integer.set("max", str(int(hi)))
         if real is not None:
             if name not in units:
                 raise KeyError(f"{src.name}: no unit declared for Real variable {name!r}")
@@ -287,11 +300,16 @@ def build_fmu(name: str, dest_dir: Path) -> Path:
     return out
 
 
-def build_all(dest_dir: Path, *, force: bool = False) -> dict[str, tuple[Path, bool]]:
-    """Build every FMU that is missing or stale in ``dest_dir``.
+SSP_NAME = "RovDepthControl.ssp"
 
-    Returns name -> (path, rebuilt).
+
+def build_all(dest_dir: Path, *, force: bool = False) -> dict[str, tuple[Path, bool]]:
+    """Build every FMU that is missing or stale in ``dest_dir``, then the SSP system file.
+
+    Returns name -> (path, rebuilt), the SSP under its file name.
     """
+    from cosim.ssp import write_ssp
+
     out = {}
     for name, src in SOURCES.items():
         path = Path(dest_dir) / f"{name}.fmu"
@@ -299,4 +317,7 @@ def build_all(dest_dir: Path, *, force: bool = False) -> dict[str, tuple[Path, b
             out[name] = (build_fmu(name, dest_dir), True)
         else:
             out[name] = (path, False)
+    ssp = Path(dest_dir) / SSP_NAME
+    rebuilt = any(r for _, r in out.values()) or not ssp.is_file()
+    out[SSP_NAME] = (write_ssp(dest_dir, ssp) if rebuilt else ssp, rebuilt)
     return out

@@ -14,7 +14,6 @@ from typing import Any
 
 from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
 from pythonfmu.enums import Fmi2Status
-from pythonfmu.variables import Boolean
 
 from paramspec import ParameterError, specs
 
@@ -69,24 +68,28 @@ def params_from(slave: Fmi2Slave, params_cls: type) -> Any:
 
 
 class AccessTables:
-    """Value reference -> getter/setter, per FMI type, for fast get/set paths."""
+    """Value reference -> getter/setter, per FMI type, for fast get/set paths.
+
+    ``get[kind]`` and ``set[kind]`` map value references of type ``kind`` ("Real",
+    "Integer", "Boolean") to callables; ``fixed`` holds the parameters that may not be
+    set after initialization.
+    """
 
     def __init__(self, slave: Fmi2Slave) -> None:
-        self.real_get: dict[int, Any] = {}
-        self.real_set: dict[int, Any] = {}
-        self.bool_get: dict[int, Any] = {}
+        self.get: dict[str, dict[int, Any]] = {"Real": {}, "Integer": {}, "Boolean": {}}
+        self.set: dict[str, dict[int, Any]] = {"Real": {}, "Integer": {}, "Boolean": {}}
         self.fixed: set[int] = set()
         for vr, var in slave.vars.items():
-            if isinstance(var, Real):
-                self.real_get[vr] = var.getter
-                if var.setter is not None and var.causality in (
-                    Fmi2Causality.input, Fmi2Causality.parameter
-                ):
-                    self.real_set[vr] = var.setter
-                    if var.variability == Fmi2Variability.fixed:
-                        self.fixed.add(vr)
-            elif isinstance(var, Boolean):
-                self.bool_get[vr] = var.getter
+            kind = type(var).__name__
+            if kind not in self.get:
+                continue
+            self.get[kind][vr] = var.getter
+            if var.setter is not None and var.causality in (
+                Fmi2Causality.input, Fmi2Causality.parameter
+            ):
+                self.set[kind][vr] = var.setter
+                if var.variability == Fmi2Variability.fixed:
+                    self.fixed.add(vr)
 
 
 def _refuse(slave: Fmi2Slave, vrs, kind: str, table: dict) -> None:
@@ -101,54 +104,47 @@ def _refuse(slave: Fmi2Slave, vrs, kind: str, table: dict) -> None:
 # fmi2Error) instead of raising, which pythonfmu would report as fmi2Fatal and which
 # would destroy the instance.
 
-def get_real(self, vrs):
-    get = self._tables.real_get
-    try:
-        return [get[vr]() for vr in vrs]
-    except KeyError:
-        _refuse(self, vrs, "Real", get)
-        return [0.0] * len(vrs)
+def _getter(kind: str, zero: Any):
+    def get(self, vrs):
+        table = self._tables.get[kind]
+        try:
+            return [table[vr]() for vr in vrs]
+        except KeyError:
+            _refuse(self, vrs, kind, table)
+            return [zero] * len(vrs)
+    get.__name__ = f"get_{kind.lower()}"
+    return get
 
 
-def get_boolean(self, vrs):
-    get = self._tables.bool_get
-    try:
-        return [get[vr]() for vr in vrs]
-    except KeyError:
-        _refuse(self, vrs, "Boolean", get)
-        return [False] * len(vrs)
+def _setter(kind: str):
+    def set_(self, vrs, values):
+        tables = self._tables
+        table = tables.set[kind]
+        for vr, value in zip(vrs, values, strict=False):
+            setter = table.get(vr)
+            if setter is None:
+                _refuse(self, [vr], f"settable {kind}", table)
+            elif self._initialized and vr in tables.fixed:
+                log_error(self, f"parameter {self.vars[vr].name} is fixed: it cannot be set after "
+                                "initialization")
+            else:
+                setter(value)
+        self._inputs_changed()
+    set_.__name__ = f"set_{kind.lower()}"
+    return set_
 
 
-def set_real(self, vrs, values):
-    tables = self._tables
-    for vr, value in zip(vrs, values, strict=False):
-        setter = tables.real_set.get(vr)
-        if setter is None:
-            _refuse(self, [vr], "settable Real", tables.real_set)
-        elif self._initialized and vr in tables.fixed:
-            log_error(self, f"parameter {self.vars[vr].name} is fixed: it cannot be set after "
-                            "initialization")
-        else:
-            setter(value)
-    self._inputs_changed()
-
-
-def get_integer(self, vrs):
-    _refuse(self, vrs, "Integer", {})
-    return [0] * len(vrs)
+get_real = _getter("Real", 0.0)
+get_integer = _getter("Integer", 0)
+get_boolean = _getter("Boolean", False)
+set_real = _setter("Real")
+set_integer = _setter("Integer")
+set_boolean = _setter("Boolean")
 
 
 def get_string(self, vrs):
     _refuse(self, vrs, "String", {})
     return [""] * len(vrs)
-
-
-def set_integer(self, vrs, values):
-    _refuse(self, vrs, "Integer", {})
-
-
-def set_boolean(self, vrs, values):
-    _refuse(self, vrs, "settable Boolean", {})
 
 
 def set_string(self, vrs, values):

@@ -6,14 +6,14 @@ from pathlib import Path
 
 import pytest
 
-from cosim.build import build_fmu
+from cosim.build import SSP_NAME, build_all
 
 
 @pytest.fixture(scope="session")
 def fmu_dir(tmp_path_factory) -> Path:
+    """The three FMUs and the SSP file, built once, as ``python -m cosim build`` does."""
     d = tmp_path_factory.mktemp("fmus")
-    build_fmu("Regulator", d)
-    build_fmu("RovPlant", d)
+    build_all(d)
     return d
 
 
@@ -25,3 +25,13 @@ def regulator_fmu(fmu_dir) -> Path:
 @pytest.fixture(scope="session")
 def plant_fmu(fmu_dir) -> Path:
     return fmu_dir / "RovPlant.fmu"
+
+
+@pytest.fixture(scope="session")
+def task_fmu(fmu_dir) -> Path:
+    return fmu_dir / "Task.fmu"
+
+
+@pytest.fixture(scope="session")
+def ssp_file(fmu_dir) -> Path:
+    return fmu_dir / SSP_NAME

@@ -1,0 +1,93 @@
+"""pythonfmu adapter: the task signals (22), (23) as ``Task.fmu``, so that a whole
+experiment runs in a tool that knows nothing of our scenarios.
+
+Parameter ``kind``: 0 for the step-like task (22), 1 for the harmonic task (23).
+The output ``y_g`` is the task at the current communication point.
+"""
+
+import math
+
+from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real
+
+from cosim.tasks import TASK_KINDS
+from cosim.tasks import Task as TaskSignal
+from paramspec import slave_support as support
+from paramspec.slave_support import AccessTables, log_error
+
+UNITS = {"y_g": "m", "y_g0": "m", "A": "m", "f": "Hz", "phi": "rad"}
+
+
+class Task(Fmi2Slave):
+    author = "rov-lfm-cosim"
+    description = "Task signal of the ROV depth experiments: step-like (22) or harmonic (23)"
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        paper = TaskSignal.paper("step")
+        self.kind = 0
+        self.y_g0, self.A, self.f, self.phi = paper.y_g0, paper.A, paper.f, paper.phi
+        self.register_variable(Integer(
+            "kind", causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed,
+            description="0: step-like y_g0 + A sign(sin(2 pi f t + phi)) (22); "
+                        "1: harmonic y_g0 + A sin(2 pi f t + phi) (23)"))
+        for name, text in (("y_g0", "offset"), ("A", "amplitude"), ("f", "frequency"),
+                           ("phi", "phase")):
+            self.register_variable(Real(name, causality=Fmi2Causality.parameter,
+                                        variability=Fmi2Variability.fixed, description=text))
+        self.register_variable(Real("y_g", causality=Fmi2Causality.output,
+                                    description="task (set-point) of the depth controller",
+                                    getter=lambda: self._y_g))
+        self._tables = AccessTables(self)
+        self._initialized = False
+        self._failed = None
+        self._signal = paper
+        self._t = 0.0
+        self._y_g = paper.value(0.0)
+
+    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
+        self._t = float(start_time)
+
+    def exit_initialization_mode(self):
+        if self.kind not in (0, 1):
+            self._failed = f"parameter kind = {self.kind!r} is invalid: valid is 0 (step) or 1 (harmonic)"
+            log_error(self, self._failed)
+            return
+        try:
+            self._signal = TaskSignal(kind=TASK_KINDS[self.kind], y_g0=float(self.y_g0),
+                                      A=float(self.A), f=float(self.f), phi=float(self.phi))
+        except ValueError as exc:
+            self._failed = str(exc)
+            log_error(self, self._failed)
+            return
+        self._initialized = True
+        self._y_g = self._signal.value(self._t)
+
+    def do_step(self, current_time, step_size):
+        if self._failed is not None or not self._initialized:
+            log_error(self, f"doStep refused: {self._failed or 'not initialized'}")
+            return False
+        if not (math.isfinite(step_size) and step_size > 0.0):
+            log_error(self, f"communication step size {step_size!r} s is invalid: valid is (0, inf)")
+            return False
+        # Hosts that accumulate their clock (t += h) drift by ~1e-11 s over 100 s; on the
+        # 1 ns grid they still switch the step task at the same sample as exact clocks.
+        self._t = round(current_time + step_size, 9)
+        self._y_g = self._signal.value(self._t)
+        return True
+
+    def _inputs_changed(self):
+        pass
+
+    get_real = support.get_real
+    get_integer = support.get_integer
+    get_boolean = support.get_boolean
+    get_string = support.get_string
+    set_real = support.set_real
+    set_integer = support.set_integer
+    set_boolean = support.set_boolean
+    set_string = support.set_string
+
+
+#: The Task FMU declares its parameters by hand (``kind`` is an Integer).
+PARAMETERS = None
+RANGES: dict[str, tuple[float | None, float | None]] = {"f": (0.0, None), "kind": (0, 1)}
