@@ -1,4 +1,4 @@
-"""Command line: ``python -m cosim {build,tune,run} ...``.
+"""Command line: ``python -m cosim {build,validate,tune,run} ...``.
 
 Bad input gives one line on stderr and exit code 2, never a traceback; a run that fails
 part-way keeps its CSV, says where and why it stopped, and exits with code 1.
@@ -29,6 +29,27 @@ def _build(args: argparse.Namespace) -> int:
     for name, (path, rebuilt) in build_all(Path(args.out), force=args.force).items():
         print(f"{name}: {path} ({'built' if rebuilt else 'up to date'})")
     return 0
+
+
+def _validate(args: argparse.Namespace) -> int:
+    from cosim.build import FMU_NAMES, build_all
+    from cosim.validate import validate_fmu_file
+
+    if args.fmus:
+        paths = [Path(p) for p in args.fmus]
+    else:
+        build_all(FMU_DIR)
+        paths = [FMU_DIR / f"{name}.fmu" for name in FMU_NAMES]
+    failed = 0
+    for path in paths:
+        report = validate_fmu_file(path)
+        failed += not report.passed
+        print(f"{'PASS' if report.passed else 'FAIL'}  {path}")
+        for check, problems in report.problems.items():
+            print(f"      {check}: {'ok' if not problems else f'{len(problems)} problem(s)'}")
+            for p in problems:
+                print(f"        - {p}")
+    return 1 if failed else 0
 
 
 def _tune(args: argparse.Namespace) -> int:
@@ -162,11 +183,19 @@ def make_parser() -> argparse.ArgumentParser:
     )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
-    p = sub.add_parser("build", help="build fmus/Regulator.fmu and fmus/RovPlant.fmu",
-                       description="Build the FMUs that are missing or stale against their sources.")
+    p = sub.add_parser("build", help="build the FMUs and the SSP file into fmus/",
+                       description="Build Regulator.fmu, RovPlant.fmu, Task.fmu (those missing or "
+                                   "stale against their sources) and RovDepthControl.ssp.")
     p.add_argument("--out", default=str(FMU_DIR), help="destination folder (default: %(default)s)")
     p.add_argument("--force", action="store_true", help="rebuild even if up to date")
     p.set_defaults(func=_build)
+
+    p = sub.add_parser("validate", help="check FMUs: FMI 2.0 schema, fmpy validation, a short run",
+                       description="Check FMUs (default: the project's, built if needed) against "
+                                   "the FMI 2.0 schema and fmpy's validation, and simulate each for "
+                                   "50 ms with fmpy's simulate_fmu. Exit code 1 if any fails.")
+    p.add_argument("fmus", nargs="*", metavar="FMU", help="FMU files to check")
+    p.set_defaults(func=_validate)
 
     p = sub.add_parser("tune", help="criteria (13), (14): k range, k, h, sigma",
                        description="Choose the law's gains from an alpha_2 range or from the "

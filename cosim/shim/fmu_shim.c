@@ -41,9 +41,19 @@ typedef struct {
     int host_logging; /* the host's loggingOn: gates messages below fmi2Warning */
 } Wrap;
 
+/* pythonfmu's binary releases its interpreter state from a library destructor, which at
+ * process exit runs after that state's static destructor has freed it: a use after free
+ * that corrupts the heap. So the shim releases the state itself, while it is intact:
+ * in a Python host when the last instance is freed (the library is then closed), in a
+ * host where the shim started Python at exit (the interpreter must outlive every FMU
+ * sharing it) through an atexit handler. */
 static void *inner_lib;
+static int instances;
+static int own_python; /* the shim loaded libpython: a host that is not Python */
+static int exit_hook;
 static char load_error[8192];
-static pthread_once_t load_once = PTHREAD_ONCE_INIT;
+static pthread_mutex_t load_lock = PTHREAD_MUTEX_INITIALIZER;
+static pthread_once_t python_once = PTHREAD_ONCE_INIT;
 
 #define INNER(name) static name##TYPE *p_##name;
 INNER(fmi2GetTypesPlatform) INNER(fmi2GetVersion) INNER(fmi2SetDebugLogging)
@@ -66,6 +76,7 @@ static void prepare_python(void)
     void *py = dlopen(SHIM_LIBPYTHON, RTLD_NOW | RTLD_GLOBAL);
     if (py == NULL)
         return; /* reported when the inner library fails to load */
+    own_python = 1;
     int (*is_init)(void) = (int (*)(void))dlsym(py, "Py_IsInitialized");
     void (*set_home)(const wchar_t *) = (void (*)(const wchar_t *))dlsym(py, "Py_SetPythonHome");
     if (is_init != NULL && set_home != NULL && !is_init()) {
@@ -75,11 +86,26 @@ static void prepare_python(void)
     }
 }
 
+static void finalize_inner(void)
+{
+    void (*finalize)(void) = (void (*)(void))dlsym(inner_lib, "finalizePythonInterpreter");
+    if (finalize != NULL)
+        finalize();
+}
+
+static void at_exit(void)
+{
+    pthread_mutex_lock(&load_lock);
+    if (inner_lib != NULL)
+        finalize_inner();
+    pthread_mutex_unlock(&load_lock);
+}
+
 static void load_inner(void)
 {
     Dl_info info;
     char path[4096];
-    prepare_python();
+    pthread_once(&python_once, prepare_python);
     if (!dladdr((void *)&load_inner, &info) || info.dli_fname == NULL) {
         snprintf(load_error, sizeof load_error, "cannot locate the FMU binary");
         return;
@@ -112,7 +138,23 @@ static void load_inner(void)
         snprintf(load_error, sizeof load_error, "%s is not an FMI 2.0 library", path);
         dlclose(inner_lib);
         inner_lib = NULL;
+        return;
     }
+    if (!exit_hook) {
+        exit_hook = 1;
+        atexit(at_exit);
+    }
+}
+
+static void release_inner(void)
+{
+    pthread_mutex_lock(&load_lock);
+    if (--instances == 0 && inner_lib != NULL && !own_python) {
+        finalize_inner();
+        dlclose(inner_lib);
+        inner_lib = NULL;
+    }
+    pthread_mutex_unlock(&load_lock);
 }
 
 static void wrap_logger(fmi2ComponentEnvironment env, fmi2String instance, fmi2Status status,
@@ -175,16 +217,23 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid,
 {
     if (functions == NULL || functions->allocateMemory == NULL || functions->freeMemory == NULL)
         return NULL;
-    pthread_once(&load_once, load_inner);
+    pthread_mutex_lock(&load_lock);
+    if (inner_lib == NULL)
+        load_inner();
     if (inner_lib == NULL) {
+        pthread_mutex_unlock(&load_lock);
         if (functions->logger != NULL)
             functions->logger(functions->componentEnvironment, name, fmi2Fatal, "logStatusFatal",
                               "%s", load_error); /* the host's own callbacks: may format */
         return NULL;
     }
+    instances++;
+    pthread_mutex_unlock(&load_lock);
     Wrap *w = (Wrap *)calloc(1, sizeof(Wrap));
-    if (w == NULL)
+    if (w == NULL) {
+        release_inner();
         return NULL;
+    }
     w->host = *functions;
     w->mine = *functions;
     w->mine.logger = wrap_logger;
@@ -193,6 +242,7 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid,
     w->inner = p_fmi2Instantiate(name, type, guid, resources, &w->mine, visible, fmi2True);
     if (w->inner == NULL) {
         free(w);
+        release_inner();
         return NULL;
     }
     return w;
@@ -205,6 +255,7 @@ void fmi2FreeInstance(fmi2Component c)
         return;
     p_fmi2FreeInstance(w->inner);
     free(w);
+    release_inner();
 }
 
 #define FORWARD(name, params, args)                                                        \

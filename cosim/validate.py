@@ -1,0 +1,67 @@
+"""Compliance checks of an FMU: FMI 2.0 schema, fmpy's validation, a short simulation."""
+
+from __future__ import annotations
+
+import zipfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+__all__ = ["CheckReport", "validate_fmu_file"]
+
+
+@dataclass
+class CheckReport:
+    """Outcome of the checks on one FMU: name -> list of problems (empty = passed)."""
+
+    path: Path
+    problems: dict[str, list[str]] = field(default_factory=dict)
+
+    @property
+    def passed(self) -> bool:
+        return not any(self.problems.values())
+
+
+def _schema_problems(xml: bytes) -> list[str]:
+    import fmpy
+    from lxml import etree
+
+    xsd = Path(fmpy.__file__).parent / "schema" / "fmi2" / "fmi2ModelDescription.xsd"
+    schema = etree.XMLSchema(etree.parse(str(xsd)))
+    doc = etree.fromstring(xml)
+    if schema.validate(doc):
+        return []
+    return [f"line {e.line}: {e.message}" for e in schema.error_log]
+
+
+def _simulation_problems(path: Path) -> list[str]:
+    from fmpy import simulate_fmu
+
+    try:
+        result = simulate_fmu(str(path), stop_time=0.05, step_size=0.001, output_interval=0.001)
+    except Exception as exc:  # fmpy raises plain Exceptions for failed FMI calls
+        return [f"simulate_fmu failed: {exc}"]
+    if len(result) != 51:
+        return [f"simulate_fmu returned {len(result)} samples instead of 51"]
+    return []
+
+
+def validate_fmu_file(path: Path) -> CheckReport:
+    """Run every check on ``path``; never raises for a bad FMU, reports instead."""
+    from fmpy.validation import validate_fmu
+
+    path = Path(path)
+    report = CheckReport(path)
+    try:
+        with zipfile.ZipFile(path) as z:
+            xml = z.read("modelDescription.xml")
+    except (OSError, KeyError, zipfile.BadZipFile) as exc:
+        report.problems["archive"] = [f"cannot read modelDescription.xml: {exc}"]
+        return report
+    report.problems["FMI 2.0 schema"] = _schema_problems(xml)
+    try:
+        report.problems["fmpy validation"] = list(validate_fmu(str(path)))
+    except Exception as exc:  # fmpy raises on unreadable model descriptions
+        report.problems["fmpy validation"] = [str(exc)]
+    if report.passed:
+        report.problems["fmpy simulate_fmu (50 ms)"] = _simulation_problems(path)
+    return report
