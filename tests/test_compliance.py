@@ -1,0 +1,72 @@
+"""Model descriptions against the FMI 2.0 schema and fmpy's validation; reproducible builds."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import zipfile
+
+import pytest
+from fmpy import read_model_description
+
+from cosim.build import SOURCE_HASH_ENTRY, SOURCES, build_fmu, fmu_is_current
+from cosim.validate import validate_fmu_file
+
+FMUS = ["Regulator", "RovPlant", "Task"]
+
+
+@pytest.mark.parametrize("name", FMUS)
+def test_schema_fmpy_validation_and_a_short_run(fmu_dir, name):
+    report = validate_fmu_file(fmu_dir / f"{name}.fmu")
+    assert report.passed, report.problems
+    assert set(report.problems) == {"FMI 2.0 schema", "fmpy validation",
+                                    "fmpy simulate_fmu (50 ms)"}
+
+
+@pytest.mark.parametrize("name", FMUS)
+def test_model_description_is_complete(fmu_dir, name):
+    md = read_model_description(str(fmu_dir / f"{name}.fmu"))
+    units = {u.name for u in md.unitDefinitions}
+    for v in md.modelVariables:
+        assert v.description, v.name
+        if v.type == "Real":
+            assert v.unit in units, v.name
+    outputs = [v for v in md.modelVariables if v.causality == "output"]
+    assert [u.variable for u in md.outputs] == outputs
+    assert {u.variable.name for u in md.initialUnknowns} == {v.name for v in outputs}
+    cs = md.coSimulation
+    assert cs.canGetAndSetFMUstate is False and cs.canSerializeFMUstate is False
+    assert cs.needsExecutionTool is True  # a Python interpreter
+    assert md.guid.startswith("{") and md.generationDateAndTime is None
+
+
+def test_builds_are_reproducible_and_stale_builds_are_detected(fmu_dir, tmp_path):
+    a = build_fmu("Regulator", tmp_path / "a")
+    b = build_fmu("Regulator", tmp_path / "b")
+    assert a.read_bytes() == b.read_bytes()
+    assert a.read_bytes() == (fmu_dir / "Regulator.fmu").read_bytes()
+    assert fmu_is_current(a, SOURCES["Regulator"])
+    # An FMU built from other sources (here: its recorded hash altered) is stale.
+    stale = tmp_path / "stale.fmu"
+    with zipfile.ZipFile(a) as zin, zipfile.ZipFile(stale, "w") as zout:
+        for info in zin.infolist():
+            data = zin.read(info)
+            zout.writestr(info, b"0" * 64 + b"\n" if info.filename == SOURCE_HASH_ENTRY else data)
+    assert not fmu_is_current(stale, SOURCES["Regulator"])
+
+
+def test_validate_cli_passes_good_and_fails_bad_fmus(fmu_dir, tmp_path):
+    good = subprocess.run([sys.executable, "-m", "cosim", "validate", str(fmu_dir / "Task.fmu")],
+                          capture_output=True, text=True)
+    assert good.returncode == 0 and good.stdout.startswith("PASS"), good.stdout + good.stderr
+    broken = tmp_path / "broken.fmu"
+    with zipfile.ZipFile(fmu_dir / "Task.fmu") as zin, zipfile.ZipFile(broken, "w") as zout:
+        for info in zin.infolist():
+            data = zin.read(info)
+            if info.filename == "modelDescription.xml":
+                data = data.replace(b'causality="output"', b'causality="outlet"')
+            zout.writestr(info, data)
+    bad = subprocess.run([sys.executable, "-m", "cosim", "validate", str(broken)],
+                         capture_output=True, text=True)
+    assert bad.returncode == 1 and bad.stdout.startswith("FAIL"), bad.stdout
+    assert "FMI 2.0 schema: " in bad.stdout and "outlet" in bad.stdout
