@@ -119,6 +119,7 @@ def _run(args: argparse.Namespace) -> int:
     for name in scenarios:
         config = RunConfig(
             task=Task.paper(name), duration=args.duration, dt=args.dt, coupling=args.coupling,
+            output_interval=args.output_interval,
             regulator_parameters=overrides["regulator"], plant_parameters=overrides["plant"],
         )
         try:
@@ -175,13 +176,21 @@ def _positive(text: str) -> float:
     return value
 
 
+class _Parser(argparse.ArgumentParser):
+    """Usage errors as one line on stderr, exit code 2."""
+
+    def error(self, message: str):
+        self.exit(2, f"error: {self.prog}: {message} (see --help)\n")
+
+
 def make_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="python -m cosim",
         description="Depth control of a tethered ROV: LFM regulator and ROV plant as FMI 2.0 "
                     "co-simulation FMUs.",
     )
-    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND",
+                                parser_class=_Parser)
 
     p = sub.add_parser("build", help="build the FMUs and the SSP file into fmus/",
                        description="Build Regulator.fmu, RovPlant.fmu, Task.fmu (those missing or "
@@ -224,6 +233,9 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--scenario", choices=(*SCENARIOS, "all"), default="all")
     p.add_argument("--duration", type=_positive, default=100.0, help="simulated time (s)")
     p.add_argument("--dt", type=_positive, default=0.001, help="communication step (s)")
+    p.add_argument("--output-interval", type=_positive, default=None, metavar="S",
+                   help="keep and write one sample every S seconds, a multiple of --dt "
+                        "(default: every step); long runs stay small in memory and on disk")
     p.add_argument("--set", action="append", default=[], metavar="FMU.NAME=VALUE",
                    help="parameter override, e.g. regulator.k=30 or plant.m_payload=40")
     p.add_argument("--out", default="results", help="output folder (default: %(default)s)")

@@ -17,7 +17,9 @@ from __future__ import annotations
 
 import ctypes
 import math
+import signal
 import sys
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -76,6 +78,9 @@ class RunConfig:
         Order of the data exchange.
     regulator_parameters, plant_parameters : dict
         Parameter values set in the FMUs before initialization ends.
+    output_interval : float, optional
+        Keep one sample every ``output_interval`` seconds (a whole multiple of ``dt``);
+        default every step. The FMUs are still stepped at ``dt``.
     """
 
     task: Task = field(default_factory=Task)
@@ -85,11 +90,19 @@ class RunConfig:
     coupling: str = "gauss-seidel"
     regulator_parameters: dict = field(default_factory=dict)
     plant_parameters: dict = field(default_factory=dict)
+    output_interval: float | None = None
 
     @property
     def steps(self) -> int:
         """Number of communication steps, round(duration / dt)."""
         return round(self.duration / self.dt)
+
+    @property
+    def decimation(self) -> int:
+        """Steps per kept sample."""
+        if self.output_interval is None:
+            return 1
+        return max(1, round(self.output_interval / self.dt))
 
     def check(self) -> None:
         if not (math.isfinite(self.duration) and self.duration > 0):
@@ -100,6 +113,11 @@ class RunConfig:
             raise ValueError(f"duration {self.duration} s is shorter than one step dt = {self.dt} s")
         if self.coupling not in COUPLINGS:
             raise ValueError(f"coupling {self.coupling!r} is invalid: valid are {', '.join(COUPLINGS)}")
+        if self.output_interval is not None:
+            m = round(self.output_interval / self.dt)
+            if m < 1 or abs(m * self.dt - self.output_interval) > 1e-9 * self.output_interval:
+                raise ValueError(f"output interval {self.output_interval!r} s is invalid: valid "
+                                 f"are whole multiples of dt = {self.dt!r} s")
 
 
 def parse_overrides(items: list[str]) -> dict[str, dict[str, str]]:
@@ -180,7 +198,7 @@ def run_cosimulation(
     """
     config.check()
     n = config.steps
-    data = np.full((n + 1, len(SIGNALS)), np.nan)
+    data = np.full((n // config.decimation + 1, len(SIGNALS)), np.nan)
     meta = {
         "task": vars(config.task) | {},
         "duration_s": config.duration,
@@ -201,23 +219,23 @@ def run_cosimulation(
         pl.instantiate(config.t0, pl_par)
         stream = CsvStream(csv_path) if csv_path is not None else None
         t_wall = time.perf_counter()
-        rows, status, reason = 0, "failed", "not started"
+        rows, steps, status, reason = 0, 0, "failed", "not started"
         try:
             if stream is not None:
                 stream.__enter__()
-            rows, status, reason = _loop(reg, pl, reg_opt, pl_opt, config, data, stream,
-                                         _progress(n) if progress else None)
+            rows, steps, status, reason = _loop(reg, pl, reg_opt, pl_opt, config, data, stream,
+                                                _progress(n) if progress else None)
         finally:
             wall = time.perf_counter() - t_wall
             if stream is not None:
                 stream.__exit__(None, None, None)
-    meta.update(status=status, stop_reason=reason, steps=max(rows - 1, 0), wall_time_s=wall,
-                t_end_s=config.t0 + max(rows - 1, 0) * config.dt)
+    meta.update(status=status, stop_reason=reason, steps=steps, wall_time_s=wall,
+                t_end_s=config.t0 + steps * config.dt, output_interval_s=config.decimation * config.dt)
     return SimulationResult(data=data, n=rows, metadata=meta)
 
 
 def _loop(reg, pl, reg_opt, pl_opt, config, data, stream, progress):
-    """The hot path. Returns (valid rows, status, stop reason)."""
+    """The hot path. Returns (valid rows, steps done, status, stop reason)."""
     c_double, c_uint, c_int = ctypes.c_double, ctypes.c_uint, ctypes.c_int
 
     def vrs(fmu, names):
@@ -264,22 +282,34 @@ def _loop(reg, pl, reg_opt, pl_opt, config, data, stream, progress):
     jacobi = config.coupling == "jacobi"
     c_time, c_yg, c_sat, c_fp = col["time"], col["y_g"], col["saturated"], col["F_p"]
     flushed = 0
+    m = config.decimation
+    scratch = np.empty(len(SIGNALS))  # the row of a step that is not kept
 
     def fail(fmu, what, status):
         return f"{fmu.failure(what, f'status {status}')}"
 
     if p_get(pc, pl_state_vr, n_pl, pl_state_val) > 1:
-        return 0, "failed", fail(pl, "fmi2GetReal", "error")
+        return 0, 0, "failed", fail(pl, "fmi2GetReal", "error")
     if jacobi:
         reg_in_val[0], reg_in_val[1] = task(t0), pl_state_val[0]
         if r_set(rc, reg_in, 2, reg_in_val) > 1:
-            return 0, "failed", fail(reg, "fmi2SetReal", "error")
+            return 0, 0, "failed", fail(reg, "fmi2SetReal", "error")
     k = 0
     rows = 0  # rows complete so far; row k is complete once its doStep is reached
+    # Ctrl-C sets a flag checked once a step: a KeyboardInterrupt raised at any point
+    # could land inside an FMU's Python code (pythonfmu then destroys the instance) or
+    # in the middle of a CSV write.
+    interrupted = [False]
+    previous = None
+    if threading.current_thread() is threading.main_thread():
+        previous = signal.signal(signal.SIGINT, lambda *_: interrupted.__setitem__(0, True))
     try:
         for k in range(n + 1):
+            if interrupted[0]:
+                return rows, k, "interrupted", f"interrupted by the user at t = {t0 + k * dt:.6g} s"
             t = t0 + k * dt
-            row = data[k]
+            keep = k % m == 0
+            row = data[k // m] if keep else scratch
             y_g = task(t)
             row[c_time] = t
             row[c_yg] = y_g
@@ -287,15 +317,15 @@ def _loop(reg, pl, reg_opt, pl_opt, config, data, stream, progress):
                 reg_in_val[0] = y_g
                 reg_in_val[1] = pl_state_val[0]
                 if r_set(rc, reg_in, 2, reg_in_val) > 1:
-                    return rows, "failed", fail(reg, f"fmi2SetReal at t = {t:.6g} s", "error")
+                    return rows, k, "failed", fail(reg, f"fmi2SetReal at t = {t:.6g} s", "error")
             if r_get(rc, reg_out, n_reg, reg_out_val) > 1:
-                return rows, "failed", fail(reg, f"fmi2GetReal at t = {t:.6g} s", "error")
+                return rows, k, "failed", fail(reg, f"fmi2GetReal at t = {t:.6g} s", "error")
             if has_sat:
                 r_getb(rc, sat_vr, 1, sat_val)
                 row[c_sat] = sat_val[0]
             pl_in_val[0] = reg_out_val[0]
             if p_set(pc, pl_in, 1, pl_in_val) > 1:
-                return rows, "failed", fail(pl, f"fmi2SetReal at t = {t:.6g} s", "error")
+                return rows, k, "failed", fail(pl, f"fmi2SetReal at t = {t:.6g} s", "error")
             if has_fp:
                 p_get(pc, fp_vr, 1, fp_val)
                 row[c_fp] = fp_val[0]
@@ -305,31 +335,32 @@ def _loop(reg, pl, reg_opt, pl_opt, config, data, stream, progress):
                 reg_in_val[0] = y_g
                 reg_in_val[1] = pl_state_val[0]
                 if r_set(rc, reg_in, 2, reg_in_val) > 1:
-                    return rows, "failed", fail(reg, f"fmi2SetReal at t = {t:.6g} s", "error")
-            rows = k + 1
+                    return rows, k, "failed", fail(reg, f"fmi2SetReal at t = {t:.6g} s", "error")
+            if keep:
+                rows = k // m + 1
             if k == n:
                 break
             st = p_step(pc, t, dt, 1)
             if st > 1:
                 if has_ovl and p_getb(pc, ovl_vr, 1, ovl_val) <= 1 and ovl_val[0]:
-                    return rows, "failed", pl.failure(f"fmi2DoStep at t = {t:.6g} s",
+                    return rows, k, "failed", pl.failure(f"fmi2DoStep at t = {t:.6g} s",
                                                       "tether overload")
-                return rows, "failed", fail(pl, f"fmi2DoStep at t = {t:.6g} s", st)
+                return rows, k, "failed", fail(pl, f"fmi2DoStep at t = {t:.6g} s", st)
             st = r_step(rc, t, dt, 1)
             if st > 1:
-                return rows, "failed", fail(reg, f"fmi2DoStep at t = {t:.6g} s", st)
+                return rows, k, "failed", fail(reg, f"fmi2DoStep at t = {t:.6g} s", st)
             if p_get(pc, pl_state_vr, n_pl, pl_state_val) > 1:
-                return rows, "failed", fail(pl, f"fmi2GetReal at t = {t + dt:.6g} s", "error")
+                return rows, k, "failed", fail(pl, f"fmi2GetReal at t = {t + dt:.6g} s", "error")
             if rows - flushed >= _BLOCK:
                 if stream is not None:
                     stream.write(data[flushed:rows])
                 flushed = rows
                 if progress is not None:
                     progress(k)
-        return rows, "completed", ""
-    except KeyboardInterrupt:
-        return rows, "interrupted", f"interrupted by the user at t = {t0 + k * dt:.6g} s"
+        return rows, n, "completed", ""
     finally:
+        if previous is not None:
+            signal.signal(signal.SIGINT, previous)
         if stream is not None:
             stream.write(data[flushed:rows])
         if progress is not None:

@@ -101,6 +101,9 @@ class Regulator(Fmi2Slave):
         return True
 
     def _inputs_changed(self):
+        if not (math.isfinite(self.y_g) and math.isfinite(self.y)):
+            log_error(self, f"non-finite input: y_g = {self.y_g!r}, y = {self.y!r}")
+            return
         self._law.evaluate(self.y_g, self.y)
 
     get_real = support.get_real

@@ -1,0 +1,287 @@
+"""Bad parameters, bad inputs and calls out of order: an FMI error status with a message,
+never a crash; the CLI: one line on stderr and exit code 2; failures part-way keep data."""
+
+from __future__ import annotations
+
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+from fmpy import extract, read_model_description
+from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import FMU2Slave
+
+from cosim.fmu import FmuError
+from cosim.master import RunConfig, run_cosimulation
+from plant.rov import RovModel, RovParameters
+
+
+class Logged:
+    """An FMU2Slave with a logger that keeps the messages."""
+
+    def __init__(self, path):
+        self.md = read_model_description(str(path))
+        self.dir = extract(str(path))
+        self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
+        self.messages: list[str] = []
+        self.slave = FMU2Slave(guid=self.md.guid, unzipDirectory=self.dir,
+                               modelIdentifier=self.md.coSimulation.modelIdentifier,
+                               instanceName="x", fmiCallLogger=None)
+        self.slave.instantiate(callbacks=self._callbacks())
+
+    def _callbacks(self):
+        from fmpy import calloc, free
+        from fmpy.fmi2 import (
+            fmi2CallbackAllocateMemoryTYPE,
+            fmi2CallbackFreeMemoryTYPE,
+            fmi2CallbackFunctions,
+            fmi2CallbackLoggerTYPE,
+        )
+
+        cb = fmi2CallbackFunctions()
+        cb.logger = fmi2CallbackLoggerTYPE(
+            lambda env, name, status, cat, msg: self.messages.append(msg.decode()))
+        cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        self._cb = cb
+        return cb
+
+    def close(self):
+        self.slave.freeInstance()
+        import shutil
+
+        shutil.rmtree(self.dir, ignore_errors=True)
+
+
+@pytest.fixture
+def logged(request):
+    opened = []
+
+    def open_(path):
+        f = Logged(path)
+        opened.append(f)
+        return f
+
+    yield open_
+    for f in opened:
+        f.close()
+
+
+def _init_with(f, **params):
+    f.slave.setupExperiment(startTime=0.0)
+    f.slave.enterInitializationMode()
+    for name, value in params.items():
+        f.slave.setReal([f.vr[name]], [value])
+    f.slave.exitInitializationMode()
+
+
+@pytest.mark.parametrize("fmu,params,name", [
+    ("Regulator", {"k": 0.0}, "k"), ("Regulator", {"h": -1.0}, "h"),
+    ("Regulator", {"T_r": 0.0}, "T_r"), ("Regulator", {"T_delta": -0.001}, "T_delta"),
+    ("Regulator", {"u_min": 1.0, "u_max": 1.0}, "u_min"), ("Regulator", {"sigma": 0.3}, "sigma"),
+    ("Regulator", {"k": math.nan}, "k"),
+    ("RovPlant", {"m": 0.0}, "m"), ("RovPlant", {"L_c": 40.0}, "L_c"),
+    ("RovPlant", {"D_c": -0.02}, "D_c"), ("RovPlant", {"C_n": -1.0}, "C_n"),
+    ("RovPlant", {"rho": math.inf}, "rho"), ("RovPlant", {"y0": -25.0}, "y0"),
+])
+def test_bad_parameter_is_an_error_that_names_it(fmu_dir, logged, fmu, params, name):
+    f = logged(fmu_dir / f"{fmu}.fmu")
+    with pytest.raises(FMICallException, match=r"fmi2ExitInitializationMode failed with status 3"):
+        _init_with(f, **params)
+    text = " ".join(f.messages)
+    assert f"parameter {name} = " in text and "valid is" in text, f.messages
+    with pytest.raises(FMICallException, match="status 3"):  # and it stays refused
+        f.slave.doStep(0.0, 0.001)
+
+
+def test_bad_task_kind(task_fmu, logged):
+    f = logged(task_fmu)
+    f.slave.setupExperiment(startTime=0.0)
+    f.slave.enterInitializationMode()
+    f.slave.setInteger([f.vr["kind"]], [7])
+    with pytest.raises(FMICallException, match="status 3"):
+        f.slave.exitInitializationMode()
+    assert any("kind = 7" in m for m in f.messages)
+
+
+@pytest.mark.parametrize("fmu,inp", [("Regulator", "y"), ("Regulator", "y_g"), ("RovPlant", "u")])
+@pytest.mark.parametrize("value", [math.nan, math.inf])
+def test_non_finite_input_is_an_error(fmu_dir, logged, fmu, inp, value):
+    f = logged(fmu_dir / f"{fmu}.fmu")
+    _init_with(f)
+    with pytest.raises(FMICallException, match="status 3"):
+        f.slave.setReal([f.vr[inp]], [value])
+    assert any("non-finite" in m for m in f.messages)
+
+
+@pytest.mark.parametrize("fmu", ["Regulator", "RovPlant", "Task"])
+def test_calls_out_of_order_and_bad_references(fmu_dir, logged, fmu):
+    f = logged(fmu_dir / f"{fmu}.fmu")
+    s = f.slave
+    with pytest.raises(FMICallException, match="status 3"):
+        s.doStep(0.0, 0.001)  # before initialization
+    s.setupExperiment(startTime=0.0)
+    s.enterInitializationMode()
+    s.exitInitializationMode()
+    real_param = next(v for v in f.md.modelVariables
+                      if v.causality == "parameter" and v.type == "Real")
+    with pytest.raises(FMICallException, match="status 3"):
+        s.setReal([real_param.valueReference], [1.0])  # fixed after initialization
+    assert any("fixed" in m for m in f.messages)
+    for call in (lambda: s.getReal([9999]), lambda: s.setReal([9999], [1.0]),
+                 lambda: s.getBoolean([f.vr[real_param.name]]), lambda: s.getString([0]),
+                 lambda: s.setString([0], ["x"]), lambda: s.setBoolean([9999], [True])):
+        with pytest.raises(FMICallException, match="status 3"):
+            call()
+    assert any("9999" in m for m in f.messages)
+    s.doStep(0.0, 0.001)  # after refused calls the instance still works
+    s.terminate()
+
+
+def test_reset_returns_to_the_initial_state(plant_fmu):
+    f = Logged(plant_fmu)
+    try:
+        def run():
+            _init_with(f)
+            f.slave.setReal([f.vr["u"]], [0.6])
+            for k in range(500):
+                f.slave.doStep(k * 0.001, 0.001)
+            return f.slave.getReal([f.vr["y"], f.vr["v"]])
+
+        first = run()
+        f.slave.reset()
+        assert run() == first
+    finally:
+        f.close()
+
+
+def test_fmu_state_is_declared_unsupported(fmu_dir):
+    for name in ("Regulator", "RovPlant", "Task"):
+        cs = read_model_description(str(fmu_dir / f"{name}.fmu")).coSimulation
+        assert not cs.canGetAndSetFMUstate and not cs.canSerializeFMUstate
+
+
+def test_two_plant_instances_are_independent(plant_fmu):
+    a, b = Logged(plant_fmu), Logged(plant_fmu)
+    try:
+        _init_with(a)
+        _init_with(b, y0=-12.0, m_payload=40.0)
+        for k in range(300):
+            a.slave.setReal([a.vr["u"]], [0.5])
+            b.slave.setReal([b.vr["u"]], [-0.5])
+            a.slave.doStep(k * 0.001, 0.001)
+            b.slave.doStep(k * 0.001, 0.001)
+        ya, yb = a.slave.getReal([a.vr["y"]])[0], b.slave.getReal([b.vr["y"]])[0]
+        for y, u, params in ((ya, 0.5, {}), (yb, -0.5, {"y0": -12.0, "m_payload": 40.0})):
+            model = RovModel(RovParameters(**params))
+            model.set_input(u)
+            for k in range(300):
+                model.advance(k * 0.001, 0.001)
+            assert y == model.y
+    finally:
+        a.close()
+        b.close()
+
+
+def test_unsafe_archive_is_not_extracted(tmp_path, regulator_fmu, plant_fmu):
+    evil = tmp_path / "evil.fmu"
+    with zipfile.ZipFile(regulator_fmu) as zin, zipfile.ZipFile(evil, "w") as zout:
+        for info in zin.infolist():
+            zout.writestr(info, zin.read(info))
+        zout.writestr("../escaped.txt", "gotcha")
+    with pytest.raises(FmuError, match="escapes the extraction folder"):
+        run_cosimulation(evil, plant_fmu, RunConfig(duration=0.01), progress=False)
+    assert not list(Path(tempfile_root()).glob("escaped.txt"))
+
+
+def tempfile_root():
+    import tempfile
+
+    return tempfile.gettempdir()
+
+
+# -- the command line ---------------------------------------------------------------------
+
+def _cli(*args, cwd=None):
+    return subprocess.run([sys.executable, "-m", "cosim", *args], capture_output=True,
+                          text=True, cwd=cwd)
+
+
+def _one_line_exit_2(out, *needles):
+    assert out.returncode == 2, (out.returncode, out.stderr)
+    assert "Traceback" not in out.stderr
+    assert out.stderr.count("\n") == 1, out.stderr
+    for n in needles:
+        assert n in out.stderr, out.stderr
+
+
+def test_cli_bad_input(tmp_path, regulator_fmu, plant_fmu):
+    corrupt = tmp_path / "corrupt.fmu"
+    corrupt.write_bytes(b"PK\x03\x04 broken")
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    ro.chmod(0o500)
+    common = ["run", "--duration", "0.01", "--no-plot", "--out", str(tmp_path / "o")]
+    _one_line_exit_2(_cli("run", "--scenario", "typhoon"), "typhoon")
+    _one_line_exit_2(_cli(*common, "--regulator", str(tmp_path / "none.fmu"),
+                          "--plant", str(plant_fmu)), "does not exist")
+    _one_line_exit_2(_cli(*common, "--regulator", str(corrupt), "--plant", str(plant_fmu)),
+                     "not an FMU")
+    _one_line_exit_2(_cli(*common, "--regulator", str(plant_fmu), "--plant", str(plant_fmu)),
+                     "missing Real input 'y_g'")
+    _one_line_exit_2(_cli(*common, "--regulator", str(regulator_fmu), "--plant", str(plant_fmu),
+                          "--set", "regulator.kk=3"), "no parameter 'kk'", "valid names")
+    _one_line_exit_2(_cli(*common, "--regulator", str(regulator_fmu), "--plant", str(plant_fmu),
+                          "--set", "plant.m=heavy"), "plant.m = 'heavy'")
+    _one_line_exit_2(_cli(*common, "--regulator", str(regulator_fmu), "--plant", str(plant_fmu),
+                          "--set", "regulator.k=-3"), "parameter k = -3.0")
+    _one_line_exit_2(_cli("run", "--duration", "-1"), "--duration")
+    _one_line_exit_2(_cli("run", "--dt", "abc"), "--dt")
+    if os.geteuid() != 0:  # root can write anywhere
+        _one_line_exit_2(_cli("run", "--out", str(ro), "--duration", "0.01"), "not writable")
+    _one_line_exit_2(_cli("run", "--out", "/proc/forbidden", "--duration", "0.01"), "not writable")
+
+
+def test_cli_failure_part_way_keeps_the_csv(tmp_path, regulator_fmu, plant_fmu):
+    out = _cli("run", "--scenario", "step", "--duration", "60", "--no-plot", "--out",
+               str(tmp_path), "--regulator", str(regulator_fmu), "--plant", str(plant_fmu),
+               "--set", "plant.F_break=60")
+    assert out.returncode == 1 and "Traceback" not in out.stderr
+    assert "stopped at t = " in out.stderr and "tether overload" in out.stderr
+    rows = np.loadtxt(tmp_path / "step.csv", delimiter=",", skiprows=1)
+    t_stop = float(out.stderr.split("stopped at t = ")[1].split()[0])
+    assert rows[-1, 0] == pytest.approx(t_stop) and 25.0 < t_stop < 60.0
+
+
+def test_cli_ctrl_c_keeps_the_csv(tmp_path, regulator_fmu, plant_fmu):
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "cosim", "run", "--scenario", "step", "--duration", "3000",
+         "--no-plot", "--out", str(tmp_path), "--regulator", str(regulator_fmu),
+         "--plant", str(plant_fmu), "--output-interval", "0.01"],
+        stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    csv = tmp_path / "step.csv"
+    deadline = time.time() + 120
+    while time.time() < deadline and (not csv.exists() or csv.stat().st_size < 100_000):
+        time.sleep(0.2)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 1, err
+    assert "interrupted by the user at t = " in err and "Traceback" not in err
+    rows = np.loadtxt(csv, delimiter=",", skiprows=1)
+    assert len(rows) > 1000 and np.all(np.diff(rows[:, 0]) > 0)
+
+
+def test_two_runs_give_byte_identical_csv(tmp_path, regulator_fmu, plant_fmu):
+    for d in ("a", "b"):
+        out = _cli("run", "--scenario", "harmonic", "--duration", "5", "--no-plot", "--out",
+                   str(tmp_path / d), "--regulator", str(regulator_fmu), "--plant", str(plant_fmu))
+        assert out.returncode == 0, out.stderr
+    a = (tmp_path / "a" / "harmonic.csv").read_bytes()
+    assert a == (tmp_path / "b" / "harmonic.csv").read_bytes() and len(a) > 100_000

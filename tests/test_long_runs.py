@@ -1,0 +1,56 @@
+"""Load: many runs in one process, and an hour of simulated time at 1 ms."""
+
+from __future__ import annotations
+
+import json
+import resource
+import subprocess
+import sys
+
+import numpy as np
+
+from cosim.master import RunConfig, run_cosimulation
+from cosim.tasks import Task
+
+
+def _rss_mb() -> float:
+    with open("/proc/self/status") as fh:
+        for line in fh:
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024
+    raise RuntimeError("no VmRSS")
+
+
+def test_200_runs_in_one_process_without_memory_growth(regulator_fmu, plant_fmu):
+    cfg = RunConfig(task=Task.paper("step"), duration=1.0)
+    first = None
+    for i in range(200):
+        res = run_cosimulation(regulator_fmu, plant_fmu, cfg, progress=False)
+        assert res.completed
+        if first is None:
+            first = res.data.copy()
+        else:
+            assert np.array_equal(res.data, first)  # every run the same
+        if i == 9:
+            base = _rss_mb()  # after warm-up: imports, tether table, allocator pools
+    assert _rss_mb() - base < 20.0
+
+
+def test_an_hour_at_1_ms_with_bounded_memory(tmp_path, regulator_fmu, plant_fmu):
+    """3.6 million steps; one sample a second kept, so memory does not grow with length."""
+    out = subprocess.run(
+        [sys.executable, "-m", "cosim", "run", "--scenario", "harmonic", "--duration", "3600",
+         "--output-interval", "1", "--no-plot", "--out", str(tmp_path),
+         "--regulator", str(regulator_fmu), "--plant", str(plant_fmu)],
+        capture_output=True, text=True, timeout=1200)
+    assert out.returncode == 0, out.stderr
+    peak_mb = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
+    assert peak_mb < 300.0
+    rows = np.loadtxt(tmp_path / "harmonic.csv", delimiter=",", skiprows=1)
+    assert len(rows) == 3601
+    assert np.array_equal(rows[:, 0], np.arange(3601) * 1.0)  # no drift of the time grid
+    report = json.loads((tmp_path / "harmonic.json").read_text())
+    assert report["steps"] == 3_600_000 and report["run"]["status"] == "completed"
+    # Still tracking after an hour: the error stays at its periodic level.
+    late = rows[:, 0] > 3500
+    assert np.max(np.abs(rows[late, 1] - rows[late, 2])) < 0.25
