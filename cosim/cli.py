@@ -52,6 +52,32 @@ def _validate(args: argparse.Namespace) -> int:
     return 1 if failed else 0
 
 
+def _bench(args: argparse.Namespace) -> int:
+    from cosim.bench import DRIVERS, run_benchmark
+    from cosim.build import build_all
+
+    build_all(FMU_DIR)
+    drivers = tuple(args.drivers) if args.drivers else DRIVERS
+    unknown = set(drivers) - set(DRIVERS)
+    if unknown:
+        raise CliError(f"unknown driver(s) {sorted(unknown)}: valid are {', '.join(DRIVERS)}")
+    result = run_benchmark(FMU_DIR / "Regulator.fmu", FMU_DIR / "RovPlant.fmu",
+                           steps=args.steps, repeats=args.repeats, drivers=drivers,
+                           report=lambda line: print(line, file=sys.stderr))
+    if args.json:
+        Path(args.json).write_text(json.dumps(result, indent=2) + "\n")
+    print(f"step experiment, {result['steps']} steps of 1 ms, median of {result['repeats']}:")
+    for name, us in result["us_per_step_median"].items():
+        print(f"  {name:<13} {us:8.2f} us/step")
+    for name, r in result["ratios"].items():
+        print(f"  {name:<24} {r:6.3f}")
+    if result["real_time_factor_master"]:
+        print(f"  master real-time factor {result['real_time_factor_master']:.1f}, "
+              f"100 s run {result['wall_100s_master_s']:.2f} s wall")
+    print(f"  peak RSS {result['peak_rss_mb']:.0f} MB")
+    return 0
+
+
 def _tune(args: argparse.Namespace) -> int:
     from regulator.tuning import InfeasibleTuningError, tune, tune_from_map
 
@@ -205,6 +231,15 @@ def make_parser() -> argparse.ArgumentParser:
                                    "50 ms with fmpy's simulate_fmu. Exit code 1 if any fails.")
     p.add_argument("fmus", nargs="*", metavar="FMU", help="FMU files to check")
     p.set_defaults(func=_validate)
+
+    p = sub.add_parser("bench", help="speed benchmark against the FMI floor and other masters",
+                       description="Time the step experiment through the plain models, raw FMI "
+                                   "calls, our master, ecospy and libcosimpy, interleaved.")
+    p.add_argument("--steps", type=int, default=100_000, help="steps of 1 ms (default 100000)")
+    p.add_argument("--repeats", type=int, default=3, help="repetitions (median reported)")
+    p.add_argument("--drivers", nargs="*", metavar="NAME", help="subset of the drivers")
+    p.add_argument("--json", metavar="PATH", help="also write the report as JSON")
+    p.set_defaults(func=_bench)
 
     p = sub.add_parser("tune", help="criteria (13), (14): k range, k, h, sigma",
                        description="Choose the law's gains from an alpha_2 range or from the "

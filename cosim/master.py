@@ -283,7 +283,9 @@ def _loop(reg, pl, reg_opt, pl_opt, config, data, stream, progress):
     c_time, c_yg, c_sat, c_fp = col["time"], col["y_g"], col["saturated"], col["F_p"]
     flushed = 0
     m = config.decimation
-    scratch = np.empty(len(SIGNALS))  # the row of a step that is not kept
+    # On steps that are not kept (output interval coarser than dt) only the calls the
+    # loop needs are made: u from the regulator, y from the plant.
+    reg_u_vr, pl_y_vr = vrs(reg, ["u"]), vrs(pl, ["y"])
 
     def fail(fmu, what, status):
         return f"{fmu.failure(what, f'status {status}')}"
@@ -309,28 +311,30 @@ def _loop(reg, pl, reg_opt, pl_opt, config, data, stream, progress):
                 return rows, k, "interrupted", f"interrupted by the user at t = {t0 + k * dt:.6g} s"
             t = t0 + k * dt
             keep = k % m == 0
-            row = data[k // m] if keep else scratch
             y_g = task(t)
-            row[c_time] = t
-            row[c_yg] = y_g
             if not jacobi:
                 reg_in_val[0] = y_g
                 reg_in_val[1] = pl_state_val[0]
                 if r_set(rc, reg_in, 2, reg_in_val) > 1:
                     return rows, k, "failed", fail(reg, f"fmi2SetReal at t = {t:.6g} s", "error")
-            if r_get(rc, reg_out, n_reg, reg_out_val) > 1:
+            if (r_get(rc, reg_out, n_reg, reg_out_val) if keep
+                    else r_get(rc, reg_u_vr, 1, reg_out_val)) > 1:
                 return rows, k, "failed", fail(reg, f"fmi2GetReal at t = {t:.6g} s", "error")
-            if has_sat:
-                r_getb(rc, sat_vr, 1, sat_val)
-                row[c_sat] = sat_val[0]
             pl_in_val[0] = reg_out_val[0]
             if p_set(pc, pl_in, 1, pl_in_val) > 1:
                 return rows, k, "failed", fail(pl, f"fmi2SetReal at t = {t:.6g} s", "error")
-            if has_fp:
-                p_get(pc, fp_vr, 1, fp_val)
-                row[c_fp] = fp_val[0]
-            row[reg_slice] = reg_view
-            row[pl_slice] = pl_view
+            if keep:
+                row = data[k // m]
+                row[c_time] = t
+                row[c_yg] = y_g
+                if has_sat:
+                    r_getb(rc, sat_vr, 1, sat_val)
+                    row[c_sat] = sat_val[0]
+                if has_fp:
+                    p_get(pc, fp_vr, 1, fp_val)
+                    row[c_fp] = fp_val[0]
+                row[reg_slice] = reg_view
+                row[pl_slice] = pl_view
             if jacobi:
                 reg_in_val[0] = y_g
                 reg_in_val[1] = pl_state_val[0]
@@ -349,7 +353,8 @@ def _loop(reg, pl, reg_opt, pl_opt, config, data, stream, progress):
             st = r_step(rc, t, dt, 1)
             if st > 1:
                 return rows, k, "failed", fail(reg, f"fmi2DoStep at t = {t:.6g} s", st)
-            if p_get(pc, pl_state_vr, n_pl, pl_state_val) > 1:
+            if ((p_get(pc, pl_state_vr, n_pl, pl_state_val) if (k + 1) % m == 0
+                    else p_get(pc, pl_y_vr, 1, pl_state_val)) > 1):
                 return rows, k, "failed", fail(pl, f"fmi2GetReal at t = {t + dt:.6g} s", "error")
             if rows - flushed >= _BLOCK:
                 if stream is not None:

@@ -53,7 +53,10 @@ def _segments(y_g: np.ndarray) -> list[tuple[int, int]]:
     """
     if len(y_g) < 2:
         return [(0, len(y_g))]
-    jumps = np.flatnonzero(np.abs(np.diff(y_g)) > 1e-6 + 0.05 * np.ptp(y_g)) + 1
+    d = np.abs(np.diff(y_g))
+    # A jump stands out of the task's own sample-to-sample change (a coarsely sampled
+    # harmonic task changes by a good part of its range every sample, without jumps).
+    jumps = np.flatnonzero((d > 1e-6 + 0.05 * np.ptp(y_g)) & (d > 10.0 * np.median(d))) + 1
     groups: list[list[int]] = []
     for j in jumps:
         if groups and j - groups[-1][-1] <= 1:

@@ -112,3 +112,15 @@ def test_time_grid_is_not_accumulated(regulator_fmu, plant_fmu):
     cfg = RunConfig(duration=3.0, dt=0.001)
     res = run_cosimulation(regulator_fmu, plant_fmu, cfg, progress=False)
     assert np.array_equal(res.time, np.arange(3001) * 0.001)
+
+
+def test_output_interval_keeps_every_nth_sample_exactly(regulator_fmu, plant_fmu):
+    full = run_cosimulation(regulator_fmu, plant_fmu,
+                            RunConfig(task=Task.paper("step"), duration=6.0), progress=False)
+    coarse = run_cosimulation(regulator_fmu, plant_fmu,
+                              RunConfig(task=Task.paper("step"), duration=6.0,
+                                        output_interval=0.05), progress=False)
+    assert coarse.n == 121 and coarse.metadata["steps"] == 6000
+    assert np.array_equal(coarse.data[: coarse.n], full.data[::50])
+    with pytest.raises(ValueError, match="output interval"):
+        RunConfig(output_interval=0.0015).check()

@@ -1,0 +1,201 @@
+"""Speed benchmark: the step experiment through five drivers, interleaved, in one process.
+
+1. ``plain``: the plain models in a Python loop, no FMI (:func:`cosim.plainloop.run_plain`);
+2. ``floor-min``: the two FMUs through raw ctypes function pointers with preallocated
+   arrays and nothing else: set, step, get for each FMU (6 calls a step);
+   ``floor-master``: exactly the FMI calls our master makes, recording included;
+3. ``master``: :func:`cosim.master.run_cosimulation` as ``python -m cosim run`` runs it,
+   every signal recorded and streamed to CSV;
+4. ``ecospy`` and 5. ``libcosimpy``: the same two FMUs wired in those masters at 1 ms,
+   the task fed to the regulator from Python each step (libcosim logging at warnings).
+
+Each repetition runs every driver once, in turn, so that the machine's drift affects all
+alike; the report gives the median microseconds per step and ratios within the run.
+Setup (extraction, instantiation, the tether table) is outside the timed part, except
+for ``master``, which is timed whole, as a user runs it.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import platform
+import resource
+import statistics
+import tempfile
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from cosim.fmu import FmuInstance
+from cosim.master import RunConfig, run_cosimulation
+from cosim.plainloop import run_plain
+from cosim.results import SIGNALS
+from cosim.tasks import Task
+
+__all__ = ["DRIVERS", "run_benchmark"]
+
+DRIVERS = ("plain", "floor-min", "floor-master", "master", "ecospy", "libcosimpy")
+
+
+def _raw_pair(reg_path: Path, plant_path: Path):
+    reg = FmuInstance(reg_path, "regulator")
+    pl = FmuInstance(plant_path, "plant")
+    reg.instantiate(0.0, {})
+    pl.instantiate(0.0, {})
+    return reg, pl
+
+
+def _floor(reg_path: Path, plant_path: Path, n: int, y_g: list[float], full: bool) -> float:
+    """Raw ctypes loop; ``full`` makes the master's calls and records like it."""
+    c_double, c_uint, c_int = ctypes.c_double, ctypes.c_uint, ctypes.c_int
+    reg, pl = _raw_pair(reg_path, plant_path)
+    try:
+        vr = lambda f, names: (c_uint * len(names))(*[f.vr(x) for x in names])  # noqa: E731
+        r_in, r_out = vr(reg, ["y_g", "y"]), vr(reg, ["u", "u_hat", "e_i", "chi_i"] if full else ["u"])
+        r_sat, p_in = vr(reg, ["saturated"]), vr(pl, ["u"])
+        p_out = vr(pl, ["y", "v", "F_c"] if full else ["y"])
+        p_fp = vr(pl, ["F_p"])
+        in2, out_r, out_p = (c_double * 2)(), (c_double * len(r_out))(), (c_double * len(p_out))()
+        u1, fp, sat = (c_double * 1)(), (c_double * 1)(), (c_int * 1)()
+        nr, npl = len(r_out), len(p_out)
+        f, g = reg.raw, pl.raw
+        rs, rg, rb, rd = f["fmi2SetReal"], f["fmi2GetReal"], f["fmi2GetBoolean"], f["fmi2DoStep"]
+        ps, pg, pd = g["fmi2SetReal"], g["fmi2GetReal"], g["fmi2DoStep"]
+        rc, pc = reg.component, pl.component
+        data = np.empty((n + 1, len(SIGNALS)))
+        rv, pv = np.frombuffer(out_r, dtype=np.float64), np.frombuffer(out_p, dtype=np.float64)
+        pg(pc, p_out, npl, out_p)
+        t0 = time.perf_counter()
+        for k in range(n):
+            t = k * 0.001
+            in2[0] = y_g[k]
+            in2[1] = out_p[0]
+            rs(rc, r_in, 2, in2)
+            rg(rc, r_out, nr, out_r)
+            u1[0] = out_r[0]
+            ps(pc, p_in, 1, u1)
+            if full:
+                rb(rc, r_sat, 1, sat)
+                pg(pc, p_fp, 1, fp)
+                row = data[k]
+                row[0] = t
+                row[1] = y_g[k]
+                row[4:8] = rv
+                row[[2, 3, 10]] = pv
+                row[8] = sat[0]
+                row[9] = fp[0]
+            pd(pc, t, 0.001, 1)
+            rd(rc, t, 0.001, 1)
+            pg(pc, p_out, npl, out_p)
+        return time.perf_counter() - t0
+    finally:
+        reg.close()
+        pl.close()
+
+
+def _master(reg_path: Path, plant_path: Path, n: int, out_dir: Path) -> float:
+    cfg = RunConfig(task=Task.paper("step"), duration=n * 0.001)
+    t0 = time.perf_counter()
+    res = run_cosimulation(reg_path, plant_path, cfg, csv_path=out_dir / "bench.csv",
+                           progress=False)
+    wall = time.perf_counter() - t0
+    if not res.completed:
+        raise RuntimeError(res.metadata["stop_reason"])
+    return wall
+
+
+def _plain(n: int) -> float:
+    t0 = time.perf_counter()
+    run_plain(RunConfig(task=Task.paper("step"), duration=n * 0.001))
+    return time.perf_counter() - t0
+
+
+def _ecospy(reg_path: Path, plant_path: Path, n: int, y_g: list[float]) -> float:
+    from ecospy import EcosSimulation, EcosSimulationStructure
+
+    with EcosSimulationStructure() as ss:
+        ss.add_model("regulator", str(reg_path))
+        ss.add_model("plant", str(plant_path))
+        ss.make_real_connection("plant::y", "regulator::y")
+        ss.make_real_connection("regulator::u", "plant::u")
+        sim = EcosSimulation(structure=ss, step_size=0.001)
+    try:
+        sim.init()
+        t0 = time.perf_counter()
+        for k in range(n):
+            sim.set_real("regulator::y_g", y_g[k])
+            sim.step(1)
+        return time.perf_counter() - t0
+    finally:
+        sim.terminate()
+        sim.free()
+
+
+def _libcosimpy(reg_path: Path, plant_path: Path, n: int, y_g: list[float]) -> float:
+    from fmpy import read_model_description
+    from libcosimpy.CosimExecution import CosimExecution
+    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+    from libcosimpy.CosimManipulator import CosimManipulator
+    from libcosimpy.CosimSlave import CosimLocalSlave
+
+    log_output_level(CosimLogLevel.WARNING)
+    rv = {v.name: v.valueReference for v in read_model_description(str(reg_path)).modelVariables}
+    pv = {v.name: v.valueReference for v in read_model_description(str(plant_path)).modelVariables}
+    ex = CosimExecution.from_step_size(step_size=1_000_000)  # ns
+    reg = ex.add_local_slave(CosimLocalSlave(fmu_path=str(reg_path), instance_name="regulator"))
+    pl = ex.add_local_slave(CosimLocalSlave(fmu_path=str(plant_path), instance_name="plant"))
+    ex.connect_real_variables(pl, pv["y"], reg, rv["y"])
+    ex.connect_real_variables(reg, rv["u"], pl, pv["u"])
+    manipulator = CosimManipulator.create_override()
+    ex.add_manipulator(manipulator)
+    yg_vr = [rv["y_g"]]
+    t0 = time.perf_counter()
+    for k in range(n):
+        manipulator.slave_real_values(reg, yg_vr, [y_g[k]])
+        ex.step(1)
+    return time.perf_counter() - t0
+
+
+def run_benchmark(reg_path: Path, plant_path: Path, *, steps: int = 100_000, repeats: int = 3,
+                  drivers: tuple[str, ...] = DRIVERS,
+                  report: Callable[[str], None] | None = None) -> dict:
+    """Time every driver ``repeats`` times, interleaved; return the report as a dict."""
+    task = Task.paper("step")
+    y_g = [task.value(k * 0.001) for k in range(steps + 1)]
+    runs: dict[str, list[float]] = {d: [] for d in drivers}
+    with tempfile.TemporaryDirectory(prefix="cosim_bench_") as tmp:
+        jobs = {
+            "plain": lambda: _plain(steps),
+            "floor-min": lambda: _floor(reg_path, plant_path, steps, y_g, full=False),
+            "floor-master": lambda: _floor(reg_path, plant_path, steps, y_g, full=True),
+            "master": lambda: _master(reg_path, plant_path, steps, Path(tmp)),
+            "ecospy": lambda: _ecospy(reg_path, plant_path, steps, y_g),
+            "libcosimpy": lambda: _libcosimpy(reg_path, plant_path, steps, y_g),
+        }
+        jobs["plain"]()  # warm-up: imports and the tether table of this process
+        for r in range(repeats):
+            for d in drivers:
+                runs[d].append(jobs[d]())
+                if report is not None:
+                    us_step = runs[d][-1] / steps * 1e6
+                    report(f"  repetition {r + 1}/{repeats}: {d:<13} {us_step:8.2f} us/step")
+    us = {d: statistics.median(v) / steps * 1e6 for d, v in runs.items()}
+    ratios = {}
+    for a, b in (("master", "floor-master"), ("master", "floor-min"), ("master", "plain"),
+                 ("master", "ecospy"), ("master", "libcosimpy")):
+        if a in us and b in us:
+            ratios[f"{a}/{b}"] = us[a] / us[b]
+    return {
+        "steps": steps,
+        "repeats": repeats,
+        "us_per_step_median": us,
+        "ratios": ratios,
+        "real_time_factor_master": 1e3 / us["master"] if "master" in us else None,
+        "wall_100s_master_s": us["master"] * 1e-1 if "master" in us else None,
+        "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+        "machine": {"python": platform.python_version(), "processor": platform.processor(),
+                    "cores": __import__("os").cpu_count()},
+        "all_runs_s": runs,
+    }

@@ -1,0 +1,22 @@
+"""The benchmark runs (a quick version: no timing assertions, machines here are noisy)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+from cosim.bench import DRIVERS
+
+
+def test_quick_benchmark_reports_every_driver(tmp_path):
+    out = subprocess.run([sys.executable, "-m", "cosim", "bench", "--steps", "2000", "--repeats",
+                          "1", "--json", str(tmp_path / "bench.json")],
+                         capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr
+    report = json.loads((tmp_path / "bench.json").read_text())
+    assert set(report["us_per_step_median"]) == set(DRIVERS)
+    assert all(v > 0 for v in report["us_per_step_median"].values())
+    assert set(report["ratios"]) == {"master/floor-master", "master/floor-min", "master/plain",
+                                     "master/ecospy", "master/libcosimpy"}
+    assert report["peak_rss_mb"] > 0 and "master real-time factor" in out.stdout
