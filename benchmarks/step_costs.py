@@ -68,8 +68,25 @@ def main() -> None:
                 for k in range(n):
                     s.doStep(k * 0.001, 0.001)
             rows.append(("RovPlant.fmu doStep via fmpy FMU2Slave", _median_us(fmu_plant, n)))
+    # The adapters' get/set fast paths against pythonfmu's generic ones, on one slave.
+    from pythonfmu import Fmi2Slave
+
+    from regulator.slave_regulator import Regulator
+
+    slave = Regulator(instance_name="bench", resources=".")
+    out_vrs = [v.value_reference for v in slave.vars.values() if v.name in ("u", "u_hat", "e_i", "chi_i")]
+    in_vrs = [v.value_reference for v in slave.vars.values() if v.name in ("y_g", "y")]
+    slave._initialized = True
+    generic_get = lambda n: [Fmi2Slave.get_real(slave, out_vrs) for _ in range(n)]  # noqa: E731
+    fast_get = lambda n: [slave.get_real(out_vrs) for _ in range(n)]  # noqa: E731
+    generic_set = lambda n: [Fmi2Slave.set_real(slave, in_vrs, [-9.99, -10.0]) for _ in range(n)]  # noqa: E731
+    fast_set = lambda n: [slave.set_real(in_vrs, [-9.99, -10.0]) for _ in range(n)]  # noqa: E731
+    rows += [("slave get_real(4 outputs): pythonfmu generic", _median_us(generic_get, n)),
+             ("slave get_real(4 outputs): our fast path", _median_us(fast_get, n)),
+             ("slave set_real(2 inputs): pythonfmu generic (no refresh)", _median_us(generic_set, n)),
+             ("slave set_real(2 inputs): ours (with output refresh)", _median_us(fast_set, n))]
     for name, us in rows:
-        print(f"{name:<50} {us:8.2f} us/step")
+        print(f"{name:<58} {us:8.2f} us/call")
 
 
 if __name__ == "__main__":

@@ -5,7 +5,8 @@
    arrays and nothing else: set, step, get for each FMU (6 calls a step);
    ``floor-master``: exactly the FMI calls our master makes, recording included;
 3. ``master``: :func:`cosim.master.run_cosimulation` as ``python -m cosim run`` runs it,
-   every signal recorded and streamed to CSV;
+   every signal of every step recorded and streamed to CSV; ``master-10ms`` the same
+   with one sample kept every 10 ms (``--output-interval 0.01``);
 4. ``ecospy`` and 5. ``libcosimpy``: the same two FMUs wired in those masters at 1 ms,
    the task fed to the regulator from Python each step (libcosim logging at warnings).
 
@@ -36,7 +37,7 @@ from cosim.tasks import Task
 
 __all__ = ["DRIVERS", "run_benchmark"]
 
-DRIVERS = ("plain", "floor-min", "floor-master", "master", "ecospy", "libcosimpy")
+DRIVERS = ("plain", "floor-min", "floor-master", "master", "master-10ms", "ecospy", "libcosimpy")
 
 
 def _raw_pair(reg_path: Path, plant_path: Path):
@@ -95,8 +96,9 @@ def _floor(reg_path: Path, plant_path: Path, n: int, y_g: list[float], full: boo
         pl.close()
 
 
-def _master(reg_path: Path, plant_path: Path, n: int, out_dir: Path) -> float:
-    cfg = RunConfig(task=Task.paper("step"), duration=n * 0.001)
+def _master(reg_path: Path, plant_path: Path, n: int, out_dir: Path,
+            output_interval: float | None = None) -> float:
+    cfg = RunConfig(task=Task.paper("step"), duration=n * 0.001, output_interval=output_interval)
     t0 = time.perf_counter()
     res = run_cosimulation(reg_path, plant_path, cfg, csv_path=out_dir / "bench.csv",
                            progress=False)
@@ -171,6 +173,7 @@ def run_benchmark(reg_path: Path, plant_path: Path, *, steps: int = 100_000, rep
             "floor-min": lambda: _floor(reg_path, plant_path, steps, y_g, full=False),
             "floor-master": lambda: _floor(reg_path, plant_path, steps, y_g, full=True),
             "master": lambda: _master(reg_path, plant_path, steps, Path(tmp)),
+            "master-10ms": lambda: _master(reg_path, plant_path, steps, Path(tmp), 0.01),
             "ecospy": lambda: _ecospy(reg_path, plant_path, steps, y_g),
             "libcosimpy": lambda: _libcosimpy(reg_path, plant_path, steps, y_g),
         }
@@ -183,8 +186,8 @@ def run_benchmark(reg_path: Path, plant_path: Path, *, steps: int = 100_000, rep
                     report(f"  repetition {r + 1}/{repeats}: {d:<13} {us_step:8.2f} us/step")
     us = {d: statistics.median(v) / steps * 1e6 for d, v in runs.items()}
     ratios = {}
-    for a, b in (("master", "floor-master"), ("master", "floor-min"), ("master", "plain"),
-                 ("master", "ecospy"), ("master", "libcosimpy")):
+    for a, b in (("master", "floor-master"), ("master", "floor-min"), ("master-10ms", "floor-min"),
+                 ("master", "plain"), ("master", "ecospy"), ("master", "libcosimpy")):
         if a in us and b in us:
             ratios[f"{a}/{b}"] = us[a] / us[b]
     return {

@@ -217,7 +217,7 @@ def run_cosimulation(
         meta["plant_parameters"] = pl_par
         reg.instantiate(config.t0, reg_par)
         pl.instantiate(config.t0, pl_par)
-        stream = CsvStream(csv_path) if csv_path is not None else None
+        stream = CsvStream(csv_path, background=True) if csv_path is not None else None
         t_wall = time.perf_counter()
         rows, steps, status, reason = 0, 0, "failed", "not started"
         try:
@@ -277,7 +277,7 @@ def _loop(reg, pl, reg_opt, pl_opt, config, data, stream, progress):
                                     p["fmi2DoStep"])
     rc, pc = reg.component, pl.component
     n_reg, n_pl = len(reg_real), len(pl_state)
-    task = config.task.value
+    task = config.task.function()
     t0, dt, n = config.t0, config.dt, config.steps
     jacobi = config.coupling == "jacobi"
     c_time, c_yg, c_sat, c_fp = col["time"], col["y_g"], col["saturated"], col["F_p"]

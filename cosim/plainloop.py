@@ -29,7 +29,7 @@ def run_plain(config: RunConfig) -> SimulationResult:
     plant.reset(config.t0)
     n = config.steps
     data = np.empty((n + 1, len(SIGNALS)))
-    task, t0, dt = config.task.value, config.t0, config.dt
+    task, t0, dt = config.task.function(), config.t0, config.dt
     jacobi = config.coupling == "jacobi"
     sub = round(dt / reg.params.T_delta)
     y_prev = plant.y

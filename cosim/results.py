@@ -75,28 +75,78 @@ class SimulationResult:
         Path(path).write_text(json.dumps(self.metadata, indent=2) + "\n")
 
 
+def _write_rows(fh: IO[str], rows: np.ndarray) -> None:
+    np.savetxt(fh, rows, fmt="%.17g", delimiter=",")
+    fh.flush()
+
+
+def _writer_process(path: str, conn) -> None:
+    """Child process: append the blocks it receives to ``path`` until ``None``."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
+    with open(path, "a", newline="\n") as fh:
+        while (rows := conn.recv()) is not None:
+            _write_rows(fh, rows)
+
+
 class CsvStream:
-    """Append rows of samples to a CSV file as the run goes, flushing every block.
+    """Append rows of samples to a CSV file as the run goes, one block at a time.
 
     Values are written with 17 significant digits so the file round-trips exactly and
-    two identical runs give byte-identical files.
+    two identical runs give byte-identical files. Formatting text costs about as much as
+    a co-simulation step, so with ``background=True`` a child process on the other core
+    formats and writes the blocks; closing the stream waits until all are on disk.
     """
 
-    def __init__(self, path: Path) -> None:
+    def __init__(self, path: Path, background: bool = False) -> None:
         self.path = Path(path)
+        self.background = background
         self._fh: IO[str] | None = None
+        self._conn = None
+        self._proc = None
 
     def __enter__(self) -> CsvStream:
-        self._fh = self.path.open("w", newline="\n")
-        self._fh.write(",".join(SIGNALS) + "\n")
+        with self.path.open("w", newline="\n") as fh:
+            fh.write(",".join(SIGNALS) + "\n")
+        if self.background:
+            import multiprocessing as mp
+
+            # fork: the child needs nothing but numpy and the pipe; it never touches
+            # the FMUs loaded in this process.
+            ctx = mp.get_context("fork")
+            receive, self._conn = ctx.Pipe(duplex=False)
+            self._proc = ctx.Process(target=_writer_process, args=(str(self.path), receive),
+                                     daemon=True)
+            self._proc.start()
+            receive.close()  # if the child dies, sending fails instead of blocking
+        else:
+            self._fh = self.path.open("a", newline="\n")
         return self
 
     def write(self, rows: np.ndarray) -> None:
-        if len(rows):
-            np.savetxt(self._fh, rows, fmt="%.17g", delimiter=",")
-            self._fh.flush()
+        if not len(rows):
+            return
+        if self._conn is not None:
+            try:
+                self._conn.send(np.array(rows, copy=True))
+            except OSError as exc:
+                raise OSError(f"writing {self.path} failed: the writer process is gone") from exc
+        else:
+            _write_rows(self._fh, rows)
 
     def __exit__(self, *exc) -> None:
+        if self._conn is not None:
+            try:
+                self._conn.send(None)
+            except OSError:
+                pass  # already gone: the exit code below tells
+            self._conn.close()
+            self._proc.join()
+            code = self._proc.exitcode
+            self._conn = self._proc = None
+            if code != 0:
+                raise OSError(f"writing {self.path} failed in the writer process (exit code {code})")
         if self._fh is not None:
             self._fh.close()
             self._fh = None

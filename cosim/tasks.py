@@ -54,12 +54,27 @@ class Task:
 
     def value(self, t: float) -> float:
         """Task at time ``t`` (s), in m."""
+        return self.function()(t)
+
+    def function(self):
+        """``value`` as a closure over the constants: the master calls it every step."""
+        y_g0, A, f, phi = self.y_g0, self.A, self.f, self.phi
+        floor, sin = math.floor, math.sin
         if self.kind == "step":
-            # sign(sin(.)) from the phase in cycles, rounded so that the switching
-            # instants t = (j/2 - phi/2pi)/f fall exactly on sign(0) = 0 instead of on
-            # whichever side sin's rounding error lands.
-            cycles = round(self.f * t + self.phi / (2.0 * math.pi), 12)
-            frac = cycles - math.floor(cycles)
-            s = 0.0 if frac in (0.0, 0.5) else (1.0 if frac < 0.5 else -1.0)
-            return self.y_g0 + self.A * s
-        return self.y_g0 + self.A * math.sin(2.0 * math.pi * self.f * t + self.phi)
+            offset = phi / (2.0 * math.pi)
+
+            def step(t: float) -> float:
+                # sign(sin(.)) from the phase in cycles, rounded so that the switching
+                # instants t = (j/2 - phi/2pi)/f fall exactly on sign(0) = 0 instead of
+                # on whichever side sin's rounding error lands.
+                cycles = round(f * t + offset, 12)
+                frac = cycles - floor(cycles)
+                if frac == 0.0 or frac == 0.5:
+                    return y_g0
+                return y_g0 + A if frac < 0.5 else y_g0 - A
+            return step
+        w = 2.0 * math.pi * f
+
+        def harmonic(t: float) -> float:
+            return y_g0 + A * sin(w * t + phi)
+        return harmonic

@@ -17,6 +17,7 @@ def test_quick_benchmark_reports_every_driver(tmp_path):
     report = json.loads((tmp_path / "bench.json").read_text())
     assert set(report["us_per_step_median"]) == set(DRIVERS)
     assert all(v > 0 for v in report["us_per_step_median"].values())
-    assert set(report["ratios"]) == {"master/floor-master", "master/floor-min", "master/plain",
-                                     "master/ecospy", "master/libcosimpy"}
+    assert set(report["ratios"]) == {"master/floor-master", "master/floor-min",
+                                     "master-10ms/floor-min", "master/plain", "master/ecospy",
+                                     "master/libcosimpy"}
     assert report["peak_rss_mb"] > 0 and "master real-time factor" in out.stdout
