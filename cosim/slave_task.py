@@ -17,6 +17,7 @@ from paramspec.slave_support import AccessTables, log_error
 UNITS = {"y_g": "m", "y_g0": "m", "A": "m", "f": "Hz", "phi": "rad"}
 
 
+@support.fast_access
 class Task(Fmi2Slave):
     author = "rov-lfm-cosim"
     description = "Task signal of the ROV depth experiments: step-like (22) or harmonic (23)"
@@ -77,15 +78,6 @@ class Task(Fmi2Slave):
 
     def _inputs_changed(self):
         pass
-
-    get_real = support.get_real
-    get_integer = support.get_integer
-    get_boolean = support.get_boolean
-    get_string = support.get_string
-    set_real = support.set_real
-    set_integer = support.set_integer
-    set_boolean = support.set_boolean
-    set_string = support.set_string
 
 
 #: The Task FMU declares its parameters by hand (``kind`` is an Integer).

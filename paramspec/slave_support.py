@@ -151,6 +151,24 @@ def set_string(self, vrs, values):
     _refuse(self, vrs, "String", {})
 
 
+_ACCESSORS = {
+    "get_real": get_real, "get_integer": get_integer, "get_boolean": get_boolean,
+    "get_string": get_string, "set_real": set_real, "set_integer": set_integer,
+    "set_boolean": set_boolean, "set_string": set_string,
+}
+
+
+def fast_access(cls: type) -> type:
+    """Class decorator: give a slave the get/set entry points above.
+
+    A decorator rather than a base class, because pythonfmu's binary finds the slave
+    class by the literal pattern ``class Name(Fmi2Slave):``.
+    """
+    for name, fn in _ACCESSORS.items():
+        setattr(cls, name, fn)
+    return cls
+
+
 def check_step(step_size: float, T_delta: float) -> int | str:
     """Number of internal periods in a communication step, or an error message.
 
@@ -172,7 +190,4 @@ def log_error(slave: Fmi2Slave, message: str) -> None:
     slave.log(message, Fmi2Status.error)
 
 
-__all__ += [
-    "ParameterError", "get_boolean", "get_integer", "get_real", "get_string", "log_error",
-    "params_from", "set_boolean", "set_integer", "set_real", "set_string",
-]
+__all__ += ["ParameterError", "fast_access", "log_error", "params_from"]

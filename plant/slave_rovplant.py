@@ -29,6 +29,7 @@ from plant.rov import RovModel, RovParameters
 UNITS = {"u": "1", "y": "m", "v": "m/s", "a": "m/s2", "F_p": "N", "F_h": "N", "F_c": "N"}
 
 
+@support.fast_access
 class RovPlant(Fmi2Slave):
     author = "rov-lfm-cosim"
     description = (
@@ -115,15 +116,6 @@ class RovPlant(Fmi2Slave):
     def _inputs_changed(self):
         if self._initialized:
             self._set_u(self.u)
-
-    get_real = support.get_real
-    get_boolean = support.get_boolean
-    set_real = support.set_real
-    get_integer = support.get_integer
-    get_string = support.get_string
-    set_integer = support.set_integer
-    set_boolean = support.set_boolean
-    set_string = support.set_string
 
 
 PARAMETERS = RovParameters

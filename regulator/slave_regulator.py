@@ -31,6 +31,7 @@ UNITS = {
 }
 
 
+@support.fast_access
 class Regulator(Fmi2Slave):
     author = "rov-lfm-cosim"
     description = (
@@ -105,15 +106,6 @@ class Regulator(Fmi2Slave):
             log_error(self, f"non-finite input: y_g = {self.y_g!r}, y = {self.y!r}")
             return
         self._law.evaluate(self.y_g, self.y)
-
-    get_real = support.get_real
-    get_boolean = support.get_boolean
-    set_real = support.set_real
-    get_integer = support.get_integer
-    get_string = support.get_string
-    set_integer = support.set_integer
-    set_boolean = support.set_boolean
-    set_string = support.set_string
 
 
 #: Read by the build step to complete the model description (units, ranges).
