@@ -14,7 +14,7 @@ Uncertainty parameters, all neutral by default: a payload ``m_payload`` captured
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from functools import lru_cache
 
 from paramspec import ParameterError, param, validate
@@ -207,5 +207,3 @@ class RovModel:
         """d y''/d u (m/s^2 per unit of u) of the nominal plant at ``(u, v)``."""
         return self._eta * (self._thrust(u + du, v) - self._thrust(u - du, v)) / (2 * du * self._m0)
 
-
-PARAMETER_NAMES = tuple(f.name for f in fields(RovParameters))

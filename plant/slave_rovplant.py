@@ -39,7 +39,7 @@ class RovPlant(Fmi2Slave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        self.parameter_names = register_parameters(self, RovParameters)
+        register_parameters(self, RovParameters)
         self.u = 0.0
         self.register_variable(Real("u", causality=Fmi2Causality.input,
                                     description="control signal, [-1, 1]"))

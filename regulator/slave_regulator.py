@@ -41,7 +41,7 @@ class Regulator(Fmi2Slave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        self.parameter_names = register_parameters(self, LfmParameters)
+        register_parameters(self, LfmParameters)
         self.y_g = 0.0
         self.y = 0.0
         self.register_variable(Real("y_g", causality=Fmi2Causality.input,
