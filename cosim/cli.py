@@ -114,7 +114,7 @@ def _tune(args: argparse.Namespace) -> int:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from cosim.build import build_all
+    from cosim.build import BuildError, build_all
     from cosim.fmu import FmuError
     from cosim.master import OverrideError, RunConfig, parse_overrides, run_cosimulation
     from cosim.metrics import compute_metrics
@@ -134,7 +134,10 @@ def _run(args: argparse.Namespace) -> int:
     except OverrideError as exc:
         raise CliError(str(exc)) from None
     if args.regulator is None or args.plant is None:
-        built = build_all(FMU_DIR)
+        try:
+            built = build_all(FMU_DIR)
+        except BuildError as exc:
+            raise CliError(str(exc)) from None
         for path, rebuilt in built.values():
             if rebuilt:
                 print(f"built {path}")
@@ -151,11 +154,12 @@ def _run(args: argparse.Namespace) -> int:
         try:
             config.check()
             result = run_cosimulation(reg_path, plant_path, config, csv_path=out / f"{name}.csv")
-        except (FmuError, OverrideError, ValueError) as exc:
+        except (FmuError, OverrideError, ValueError, OSError) as exc:
             raise CliError(str(exc)) from None
         metrics = compute_metrics(result)
         report = {"scenario": name, **metrics.as_dict(), "run": result.metadata}
-        (out / f"{name}.json").write_text(json.dumps(report, indent=2, default=str) + "\n")
+        (out / f"{name}.json").write_text(json.dumps(_finite_or_null(report), indent=2,
+                                                     default=str) + "\n")
         if not args.no_plot and result.n > 1:
             from cosim.plots import plot_run
 
@@ -173,6 +177,17 @@ def _run(args: argparse.Namespace) -> int:
               f"(the CSV keeps the samples computed so far)", file=sys.stderr)
         return 1
     return 0
+
+
+def _finite_or_null(obj):
+    """NaN and infinities as JSON null (a metric that is undefined for a short run)."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: _finite_or_null(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_finite_or_null(v) for v in obj]
+    return obj
 
 
 def _print_table(rows) -> None:
