@@ -146,16 +146,10 @@ class RovModel:
 
     def set_input(self, u: float) -> bool:
         """Hold control ``u`` (1); returns True when it had to be clamped to [-1, 1]."""
-        if u > 1.0:
-            self.u = 1.0
-        elif u < -1.0:
-            self.u = -1.0
-        else:
-            self.u = u
-            self.evaluate()
-            return False
+        clamped = u > 1.0 or u < -1.0
+        self.u = min(max(u, -1.0), 1.0)
         self.evaluate()
-        return True
+        return clamped
 
     def _accel(self, y: float, v: float, t: float) -> float:
         m = self._m1 if t >= self._t_pay else self._m0

@@ -8,6 +8,7 @@ import os
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 import zipfile
 from pathlib import Path
@@ -198,13 +199,7 @@ def test_unsafe_archive_is_not_extracted(tmp_path, regulator_fmu, plant_fmu):
         zout.writestr("../escaped.txt", "gotcha")
     with pytest.raises(FmuError, match="escapes the extraction folder"):
         run_cosimulation(evil, plant_fmu, RunConfig(duration=0.01), progress=False)
-    assert not list(Path(tempfile_root()).glob("escaped.txt"))
-
-
-def tempfile_root():
-    import tempfile
-
-    return tempfile.gettempdir()
+    assert not (Path(tempfile.gettempdir()) / "escaped.txt").exists()
 
 
 # -- the command line ---------------------------------------------------------------------
