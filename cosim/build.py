@@ -51,6 +51,8 @@ UNIT_BASES: dict[str, dict[str, int]] = {
     "m2": {"m": 2},
     "1/m": {"m": -1},
     "1/s": {"s": -1},
+    "1/(m.s)": {"m": -1, "s": -1},
+    "s/m": {"m": -1, "s": 1},
     "s": {"s": 1},
     "Hz": {"s": -1},
     "rad": {"rad": 1},
@@ -92,6 +94,14 @@ SOURCES: dict[str, FmuSource] = {
     "Regulator": FmuSource(
         "Regulator", ROOT / "regulator" / "slave_regulator.py",
         (ROOT / "regulator", ROOT / "paramspec"),
+    ),
+    "PidRegulator": FmuSource(
+        "PidRegulator", ROOT / "regulator" / "slave_pid.py",
+        (ROOT / "regulator", ROOT / "paramspec"),
+    ),
+    "InverseDynamics": FmuSource(
+        "InverseDynamics", ROOT / "regulator" / "slave_inverse.py",
+        (ROOT / "regulator", ROOT / "plant", ROOT / "paramspec"),
     ),
     "RovPlant": FmuSource(
         "RovPlant", ROOT / "plant" / "slave_rovplant.py", (ROOT / "plant", ROOT / "paramspec"),

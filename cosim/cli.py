@@ -1,4 +1,4 @@
-"""Command line: ``python -m cosim {build,validate,tune,run} ...``.
+"""Command line: ``python -m cosim {build,validate,bench,tune,run,compare} ...``.
 
 Bad input gives one line on stderr and exit code 2, never a traceback; a run that fails
 part-way keeps its CSV, says where and why it stopped, and exits with code 1.
@@ -16,7 +16,6 @@ __all__ = ["main"]
 
 ROOT = Path(__file__).resolve().parent.parent
 FMU_DIR = ROOT / "fmus"
-SCENARIOS = ("step", "harmonic")
 
 
 class CliError(Exception):
@@ -113,15 +112,7 @@ def _tune(args: argparse.Namespace) -> int:
     return 0
 
 
-def _run(args: argparse.Namespace) -> int:
-    from cosim.build import BuildError, build_all
-    from cosim.fmu import FmuError
-    from cosim.master import OverrideError, RunConfig, parse_overrides, run_cosimulation
-    from cosim.metrics import compute_metrics
-    from cosim.tasks import Task
-
-    scenarios = SCENARIOS if args.scenario == "all" else (args.scenario,)
-    out = Path(args.out)
+def _writable(out: Path) -> None:
     try:
         out.mkdir(parents=True, exist_ok=True)
         probe = out / ".write_test"
@@ -129,27 +120,49 @@ def _run(args: argparse.Namespace) -> int:
         probe.unlink()
     except OSError as exc:
         raise CliError(f"output folder {out} is not writable: {exc.strerror or exc}") from None
+
+
+def _built_fmus() -> None:
+    from cosim.build import BuildError, build_all
+
+    try:
+        built = build_all(FMU_DIR)
+    except BuildError as exc:
+        raise CliError(str(exc)) from None
+    for path, rebuilt in built.values():
+        if rebuilt:
+            print(f"built {path}")
+
+
+def _run(args: argparse.Namespace) -> int:
+    from cosim.fmu import FmuError
+    from cosim.master import OverrideError, RunConfig, parse_overrides, run_cosimulation
+    from cosim.metrics import compute_metrics
+    from cosim.regulators import REGULATORS
+    from cosim.scenarios import SCENARIOS
+
+    scenarios = tuple(SCENARIOS) if args.scenario == "all" else (args.scenario,)
+    out = Path(args.out)
+    _writable(out)
     try:
         overrides = parse_overrides(args.set)
     except OverrideError as exc:
         raise CliError(str(exc)) from None
+    choice = REGULATORS[args.controller]
     if args.regulator is None or args.plant is None:
-        try:
-            built = build_all(FMU_DIR)
-        except BuildError as exc:
-            raise CliError(str(exc)) from None
-        for path, rebuilt in built.values():
-            if rebuilt:
-                print(f"built {path}")
-    reg_path = Path(args.regulator) if args.regulator else FMU_DIR / "Regulator.fmu"
+        _built_fmus()
+    reg_path = Path(args.regulator) if args.regulator else FMU_DIR / f"{choice.fmu}.fmu"
     plant_path = Path(args.plant) if args.plant else FMU_DIR / "RovPlant.fmu"
 
     rows, failed = [], None
     for name in scenarios:
+        sc = SCENARIOS[name]
         config = RunConfig(
-            task=Task.paper(name), duration=args.duration, dt=args.dt, coupling=args.coupling,
+            task=sc.task, duration=args.duration, dt=args.dt, coupling=args.coupling,
             output_interval=args.output_interval,
-            regulator_parameters=overrides["regulator"], plant_parameters=overrides["plant"],
+            regulator_parameters=dict(choice.parameters) | overrides["regulator"],
+            plant_parameters=dict(sc.plant_parameters) | overrides["plant"],
+            noise_std=sc.noise_std, noise_seed=sc.noise_seed,
         )
         try:
             config.check()
@@ -157,13 +170,14 @@ def _run(args: argparse.Namespace) -> int:
         except (FmuError, OverrideError, ValueError, OSError) as exc:
             raise CliError(str(exc)) from None
         metrics = compute_metrics(result)
-        report = {"scenario": name, **metrics.as_dict(), "run": result.metadata}
+        report = {"scenario": name, "description": sc.description, "controller": choice.name,
+                  **metrics.as_dict(), "run": result.metadata}
         (out / f"{name}.json").write_text(json.dumps(_finite_or_null(report), indent=2,
                                                      default=str) + "\n")
         if not args.no_plot and result.n > 1:
             from cosim.plots import plot_run
 
-            title = (f"{name} task, LFM regulator on the tethered ROV "
+            title = (f"{name}: {sc.description}\n{choice.label} regulator "
                      f"({config.coupling}, T_delta = {config.dt * 1e3:g} ms)")
             plot_run(result, out / f"{name}.png", title)
         rows.append((name, metrics))
@@ -177,6 +191,49 @@ def _run(args: argparse.Namespace) -> int:
               f"(the CSV keeps the samples computed so far)", file=sys.stderr)
         return 1
     return 0
+
+
+def _compare(args: argparse.Namespace) -> int:
+    from cosim.compare import run_comparison, update_docs
+    from cosim.fmu import FmuError
+
+    out = Path(args.out)
+    _writable(out)
+    _built_fmus()
+    scenarios = args.scenario or list(_scenario_names())
+    regulators = args.controller or list(_controller_names())
+    try:
+        rows = run_comparison(FMU_DIR, out, scenarios=scenarios, regulators=regulators,
+                              duration=args.duration, dt=args.dt, plots=not args.no_plot,
+                              report=lambda line: print(line, file=sys.stderr))
+    except (FmuError, ValueError, OSError) as exc:
+        raise CliError(str(exc)) from None
+    print((out / "table.md").read_text(), end="")
+    if args.docs:
+        note = (f"Measured by `python -m cosim compare` ({args.duration:g} s per run at "
+                f"T_delta = {args.dt * 1e3:g} ms; figures in `results/compare/`).")
+        update_docs(Path(args.docs), rows, note)
+        print(f"table written into {args.docs}")
+    print(f"results in {out}/")
+    return 1 if any(r.status != "completed" for r in rows) else 0
+
+
+def _scenario_names() -> tuple[str, ...]:
+    from cosim.scenarios import SCENARIOS
+
+    return tuple(SCENARIOS)
+
+
+def _scenarios():
+    from cosim.scenarios import SCENARIOS
+
+    return SCENARIOS
+
+
+def _controller_names() -> tuple[str, ...]:
+    from cosim.regulators import REGULATORS
+
+    return tuple(REGULATORS)
 
 
 def _finite_or_null(obj):
@@ -277,10 +334,16 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.set_defaults(func=_tune)
 
-    p = sub.add_parser("run", help="run the paper's experiments through the FMUs",
+    p = sub.add_parser("run", help="run the experiments through the FMUs",
                        description="Co-simulate regulator and plant FMUs with fmpy at T_delta; "
-                                   "write CSV, PNG and JSON metrics per scenario.")
-    p.add_argument("--scenario", choices=(*SCENARIOS, "all"), default="all")
+                                   "write CSV, PNG and JSON metrics per scenario. Scenarios: "
+                                   + "; ".join(f"{k}: {v.description}" for k, v in
+                                               _scenarios().items()))
+    p.add_argument("--scenario", choices=(*_scenario_names(), "all"), default="all",
+                   help="scenario to run (default: all)")
+    p.add_argument("--controller", choices=_controller_names(), default="lfm",
+                   help="regulator: lfm (the paper's law), lfm-exit (with exit prediction), "
+                        "pid, inverse (default: %(default)s)")
     p.add_argument("--duration", type=_positive, default=100.0, help="simulated time (s)")
     p.add_argument("--dt", type=_positive, default=0.001, help="communication step (s)")
     p.add_argument("--output-interval", type=_positive, default=None, metavar="S",
@@ -294,6 +357,22 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--regulator", metavar="PATH", help="regulator FMU (default: fmus/Regulator.fmu)")
     p.add_argument("--plant", metavar="PATH", help="plant FMU (default: fmus/RovPlant.fmu)")
     p.set_defaults(func=_run)
+
+    p = sub.add_parser("compare", help="every regulator on every scenario: table and figures",
+                       description="Run each regulator FMU on each scenario; write table.csv, "
+                                   "table.md, compare.json and one figure per scenario.")
+    p.add_argument("--scenario", action="append", choices=_scenario_names(),
+                   help="scenario (repeatable; default: all)")
+    p.add_argument("--controller", action="append", choices=_controller_names(),
+                   help="regulator (repeatable; default: all)")
+    p.add_argument("--duration", type=_positive, default=100.0, help="simulated time (s)")
+    p.add_argument("--dt", type=_positive, default=0.001, help="communication step (s)")
+    p.add_argument("--out", default="results/compare", help="output folder (default: %(default)s)")
+    p.add_argument("--docs", metavar="PATH",
+                   help="also write the table into the marked section of PATH "
+                        "(e.g. docs/results.md)")
+    p.add_argument("--no-plot", action="store_true", help="skip the figures")
+    p.set_defaults(func=_compare)
     return parser
 
 

@@ -27,7 +27,8 @@ from pathlib import Path
 
 import numpy as np
 
-from cosim.fmu import FmuInstance, Port
+from cosim.fmu import FmuInstance, InterfaceError, Port
+from cosim.noise import MeasurementNoise
 from cosim.results import SIGNALS, CsvStream, SimulationResult
 from cosim.tasks import Task
 
@@ -44,6 +45,10 @@ COUPLINGS = ("gauss-seidel", "jacobi")
 
 REGULATOR_PORTS = [
     Port("y_g", "Real", "input"), Port("y", "Real", "input"), Port("u", "Real", "output"),
+    # Inputs of regulators that need more than the LFM law (the inverse-dynamics
+    # baseline): connected when present, from the plant's v and the task's derivatives.
+    Port("v", "Real", "input", False), Port("y_g_dot", "Real", "input", False),
+    Port("y_g_ddot", "Real", "input", False),
     Port("u_hat", "Real", "output", False), Port("e_i", "Real", "output", False),
     Port("chi_i", "Real", "output", False), Port("saturated", "Boolean", "output", False),
 ]
@@ -81,6 +86,12 @@ class RunConfig:
     output_interval : float, optional
         Keep one sample every ``output_interval`` seconds (a whole multiple of ``dt``);
         default every step. The FMUs are still stepped at ``dt``.
+    noise_std : float
+        Standard deviation of white noise added to the regulator's measurement of ``y``
+        (m); 0 for none. The plant's true ``y`` is recorded as ``y``, the measurement as
+        ``y_m``.
+    noise_seed : int
+        Seed of the noise generator.
     """
 
     task: Task = field(default_factory=Task)
@@ -91,6 +102,8 @@ class RunConfig:
     regulator_parameters: dict = field(default_factory=dict)
     plant_parameters: dict = field(default_factory=dict)
     output_interval: float | None = None
+    noise_std: float = 0.0
+    noise_seed: int = 0
 
     @property
     def steps(self) -> int:
@@ -113,6 +126,8 @@ class RunConfig:
             raise ValueError(f"duration {self.duration} s is shorter than one step dt = {self.dt} s")
         if self.coupling not in COUPLINGS:
             raise ValueError(f"coupling {self.coupling!r} is invalid: valid are {', '.join(COUPLINGS)}")
+        if not (math.isfinite(self.noise_std) and self.noise_std >= 0.0):
+            raise ValueError(f"noise_std = {self.noise_std!r} m is invalid: valid is [0, inf)")
         if self.output_interval is not None:
             m = round(self.output_interval / self.dt)
             if m < 1 or abs(m * self.dt - self.output_interval) > 1e-9 * self.output_interval:
@@ -205,12 +220,17 @@ def run_cosimulation(
         "dt_s": config.dt,
         "t0_s": config.t0,
         "coupling": config.coupling,
+        "noise_std_m": config.noise_std,
+        "noise_seed": config.noise_seed,
         "regulator_fmu": str(regulator_fmu),
         "plant_fmu": str(plant_fmu),
     }
     with FmuInstance(regulator_fmu, "regulator") as reg, FmuInstance(plant_fmu, "plant") as pl:
         reg_opt = reg.check_ports(REGULATOR_PORTS)
         pl_opt = pl.check_ports(PLANT_PORTS)
+        if "v" in reg_opt and "v" not in pl_opt:
+            raise InterfaceError(f"{regulator_fmu} needs the speed v, which {plant_fmu} "
+                                 "does not output")
         reg_par = _coerce(reg, "regulator", config.regulator_parameters)
         pl_par = _coerce(pl, "plant", config.plant_parameters)
         meta["regulator_parameters"] = reg_par
@@ -242,8 +262,13 @@ def _loop(reg, pl, reg_opt, pl_opt, config, data, stream, progress):
         return (c_uint * len(names))(*[fmu.vr(x) for x in names])
 
     col = {name: i for i, name in enumerate(SIGNALS)}
-    reg_in = vrs(reg, ["y_g", "y"])
-    reg_in_val = (c_double * 2)()
+    reg_in_names = ["y_g", "y"] + [x for x in ("v", "y_g_dot", "y_g_ddot") if x in reg_opt]
+    n_in = len(reg_in_names)
+    needs_v = "v" in reg_opt
+    i_v, i_rate, i_acc = (reg_in_names.index(x) if x in reg_in_names else None
+                          for x in ("v", "y_g_dot", "y_g_ddot"))
+    reg_in = vrs(reg, reg_in_names)
+    reg_in_val = (c_double * n_in)()
     reg_real = ["u"] + [x for x in ("u_hat", "e_i", "chi_i") if x in reg_opt]
     reg_out = vrs(reg, reg_real)
     reg_out_val = (c_double * len(reg_real))()
@@ -252,7 +277,7 @@ def _loop(reg, pl, reg_opt, pl_opt, config, data, stream, progress):
     sat_val = (c_int * 1)()
     pl_in = vrs(pl, ["u"])
     pl_in_val = (c_double * 1)()
-    pl_state = ["y"] + [x for x in ("v", "F_c") if x in pl_opt]
+    pl_state = ["y"] + [x for x in ("v", "F_c") if x in pl_opt]  # y, v first: see pl_y_vr
     pl_state_vr = vrs(pl, pl_state)
     pl_state_val = (c_double * len(pl_state))()
     has_fp = "F_p" in pl_opt
@@ -278,14 +303,33 @@ def _loop(reg, pl, reg_opt, pl_opt, config, data, stream, progress):
     rc, pc = reg.component, pl.component
     n_reg, n_pl = len(reg_real), len(pl_state)
     task = config.task.function()
+    rates = config.task.derivatives()
+    noise = MeasurementNoise(config.noise_std, config.noise_seed).sample if config.noise_std else None
     t0, dt, n = config.t0, config.dt, config.steps
     jacobi = config.coupling == "jacobi"
-    c_time, c_yg, c_sat, c_fp = col["time"], col["y_g"], col["saturated"], col["F_p"]
+    c_time, c_yg, c_sat, c_fp, c_ym = (col["time"], col["y_g"], col["saturated"], col["F_p"],
+                                       col["y_m"])
     flushed = 0
     m = config.decimation
     # On steps that are not kept (output interval coarser than dt) only the calls the
     # loop needs are made: u from the regulator, y from the plant.
-    reg_u_vr, pl_y_vr = vrs(reg, ["u"]), vrs(pl, ["y"])
+    reg_u_vr = vrs(reg, ["u"])
+    pl_y_vr = vrs(pl, ["y", "v"] if needs_v else ["y"])
+    n_pl_y = 2 if needs_v else 1
+
+    def fill_inputs(k: int, t: float, y_g: float) -> None:
+        """The regulator's input values at step k (measurement noise, optional inputs)."""
+        reg_in_val[0] = y_g
+        reg_in_val[1] = pl_state_val[0] + noise(k) if noise is not None else pl_state_val[0]
+        if i_v is not None:
+            reg_in_val[i_v] = pl_state_val[1]
+        if i_rate is not None or i_acc is not None:
+            rate, acc = rates(t)
+            if i_rate is not None:
+                reg_in_val[i_rate] = rate
+            if i_acc is not None:
+                reg_in_val[i_acc] = acc
+    plain = noise is None and n_in == 2  # the LFM path: two inputs, no noise, inlined
 
     def fail(fmu, what, status):
         return f"{fmu.failure(what, f'status {status}')}"
@@ -293,8 +337,8 @@ def _loop(reg, pl, reg_opt, pl_opt, config, data, stream, progress):
     if p_get(pc, pl_state_vr, n_pl, pl_state_val) > 1:
         return 0, 0, "failed", fail(pl, "fmi2GetReal", "error")
     if jacobi:
-        reg_in_val[0], reg_in_val[1] = task(t0), pl_state_val[0]
-        if r_set(rc, reg_in, 2, reg_in_val) > 1:
+        fill_inputs(0, t0, task(t0))
+        if r_set(rc, reg_in, n_in, reg_in_val) > 1:
             return 0, 0, "failed", fail(reg, "fmi2SetReal", "error")
     k = 0
     rows = 0  # rows complete so far; row k is complete once its doStep is reached
@@ -313,9 +357,12 @@ def _loop(reg, pl, reg_opt, pl_opt, config, data, stream, progress):
             keep = k % m == 0
             y_g = task(t)
             if not jacobi:
-                reg_in_val[0] = y_g
-                reg_in_val[1] = pl_state_val[0]
-                if r_set(rc, reg_in, 2, reg_in_val) > 1:
+                if plain:
+                    reg_in_val[0] = y_g
+                    reg_in_val[1] = pl_state_val[0]
+                else:
+                    fill_inputs(k, t, y_g)
+                if r_set(rc, reg_in, n_in, reg_in_val) > 1:
                     return rows, k, "failed", fail(reg, f"fmi2SetReal at t = {t:.6g} s", "error")
             if (r_get(rc, reg_out, n_reg, reg_out_val) if keep
                     else r_get(rc, reg_u_vr, 1, reg_out_val)) > 1:
@@ -335,10 +382,13 @@ def _loop(reg, pl, reg_opt, pl_opt, config, data, stream, progress):
                     row[c_fp] = fp_val[0]
                 row[reg_slice] = reg_view
                 row[pl_slice] = pl_view
+                if not jacobi:
+                    row[c_ym] = reg_in_val[1]
             if jacobi:
-                reg_in_val[0] = y_g
-                reg_in_val[1] = pl_state_val[0]
-                if r_set(rc, reg_in, 2, reg_in_val) > 1:
+                fill_inputs(k, t, y_g)
+                if keep:
+                    row[c_ym] = reg_in_val[1]
+                if r_set(rc, reg_in, n_in, reg_in_val) > 1:
                     return rows, k, "failed", fail(reg, f"fmi2SetReal at t = {t:.6g} s", "error")
             if keep:
                 rows = k // m + 1
@@ -354,7 +404,7 @@ def _loop(reg, pl, reg_opt, pl_opt, config, data, stream, progress):
             if st > 1:
                 return rows, k, "failed", fail(reg, f"fmi2DoStep at t = {t:.6g} s", st)
             if ((p_get(pc, pl_state_vr, n_pl, pl_state_val) if (k + 1) % m == 0
-                    else p_get(pc, pl_y_vr, 1, pl_state_val)) > 1):
+                    else p_get(pc, pl_y_vr, n_pl_y, pl_state_val)) > 1):
                 return rows, k, "failed", fail(pl, f"fmi2GetReal at t = {t + dt:.6g} s", "error")
             if rows - flushed >= _BLOCK:
                 if stream is not None:

@@ -5,8 +5,8 @@ jumps (harmonic) is one segment. In each segment, with ``s`` the sign of the err
 its start:
 
 * overshoot: the largest excursion past the task, ``max(-s e)``, once the error has
-  first crossed zero, up to the segment's settling instant (so later tracking wiggles
-  of a harmonic task are not counted as overshoot);
+  first crossed zero, to the end of the segment (the usual definition: an excursion
+  inside the settling band counts too);
 * settling: the last instant ``|e|`` exceeds the band, 2 % of the initial error of the
   segment (at least 1 mm), measured from the segment start;
 * tracking window: from the settling instant to the end of the segment; a segment whose
@@ -88,8 +88,7 @@ def compute_metrics(result: SimulationResult) -> Metrics:
         settling = max(settling, float(t[min(a + i_settle, b - 1)] - t[a]))
         crossed = np.flatnonzero(s * seg <= 0)
         if len(crossed):
-            stop = max(i_settle, crossed[0] + 1)
-            overshoot = max(overshoot, float(np.max(-s * seg[crossed[0]:stop])))
+            overshoot = max(overshoot, float(np.max(-s * seg[crossed[0]:])))
         settled = i_settle < len(seg) - 1
         if settled:
             start = i_settle

@@ -9,49 +9,69 @@ from __future__ import annotations
 import numpy as np
 
 from cosim.master import RunConfig
+from cosim.noise import MeasurementNoise
+from cosim.regulators import REGULATORS, plain_parameters
 from cosim.results import SIGNALS, SimulationResult
-from plant.rov import RovModel, RovParameters
-from regulator.law import LfmParameters, LfmRegulator
+from plant.rov import RovModel
 
 __all__ = ["run_plain"]
 
 
-def run_plain(config: RunConfig) -> SimulationResult:
-    """Run ``config`` on :class:`LfmRegulator` and :class:`RovModel` directly.
+def run_plain(config: RunConfig, regulator: str = "lfm") -> SimulationResult:
+    """Run ``config`` on the plain regulator named ``regulator`` and :class:`RovModel`.
 
+    ``regulator`` is a key of :data:`cosim.regulators.REGULATORS`;
     ``config.regulator_parameters`` and ``config.plant_parameters`` are keyword
-    arguments of :class:`LfmParameters` and :class:`RovParameters`.
+    arguments of its parameter class and of :class:`plant.rov.RovParameters`.
     """
+    from plant.rov import RovParameters
+
     config.check()
-    reg = LfmRegulator(LfmParameters(**{k: float(v) for k, v in
-                                        config.regulator_parameters.items()}))
-    plant = RovModel(RovParameters(**{k: float(v) for k, v in config.plant_parameters.items()}))
+    choice = REGULATORS[regulator]
+    reg = choice.law(plain_parameters(choice.params,
+                                      choice.parameters | dict(config.regulator_parameters)))
+    plant = RovModel(plain_parameters(RovParameters, config.plant_parameters))
     plant.reset(config.t0)
     n = config.steps
-    data = np.empty((n + 1, len(SIGNALS)))
-    task, t0, dt = config.task.function(), config.t0, config.dt
+    data = np.full((n + 1, len(SIGNALS)), np.nan)
+    task, rates, t0, dt = config.task.function(), config.task.derivatives(), config.t0, config.dt
+    noise = MeasurementNoise(config.noise_std, config.noise_seed).sample if config.noise_std else None
     jacobi = config.coupling == "jacobi"
     sub = round(dt / reg.params.T_delta)
-    y_prev = plant.y
+    wants = reg.INPUTS
+
+    def inputs(k, t, y_g):
+        y_m = plant.y + noise(k) if noise is not None else plant.y
+        values = {"y_g": y_g, "y": y_m}
+        if len(wants) > 2:
+            values["v"] = plant.v
+            values["y_g_dot"], values["y_g_ddot"] = rates(t)
+        return [values[x] for x in wants]
+
+    nan = float("nan")
+    held = inputs(0, t0, task(t0))
     if jacobi:
-        reg.evaluate(task(t0), y_prev)
+        reg.evaluate(*held)
     for k in range(n + 1):
         t = t0 + k * dt
         y_g = task(t)
-        y = plant.y
+        current = inputs(k, t, y_g)
         if not jacobi:
-            reg.evaluate(y_g, y)
+            held = current
+            reg.evaluate(*held)
         u = reg.u
         plant.set_input(u)
-        data[k] = (t, y_g, y, plant.v, u, reg.u_hat, reg.e_i, reg.chi_i, reg.saturated,
-                   plant.F_p, plant.F_c)
+        data[k] = (t, y_g, plant.y, plant.v, u, getattr(reg, "u_hat", nan),
+                   getattr(reg, "e_i", nan), getattr(reg, "chi_i", nan), reg.saturated,
+                   plant.F_p, plant.F_c, current[1])
         if jacobi:
-            reg.evaluate(y_g, y)
+            held = current
+            reg.evaluate(*held)
         if k == n:
             break
         plant.advance(t, dt)
         for _ in range(sub):
             reg.advance()
-            reg.evaluate(y_g, y)
+            reg.evaluate(*held)
     return SimulationResult(data=data, n=n + 1, metadata={"coupling": config.coupling,
                                                           "status": "completed"})

@@ -11,7 +11,8 @@ import numpy as np
 
 __all__ = ["SIGNALS", "CsvStream", "SimulationResult"]
 
-#: Recorded signals, in CSV column order, with their SI units.
+#: Recorded signals, in CSV column order, with their SI units. ``y`` is the true position,
+#: ``y_m`` the measurement the regulator got (``y`` plus the scenario's noise).
 SIGNALS: dict[str, str] = {
     "time": "s",
     "y_g": "m",
@@ -24,6 +25,7 @@ SIGNALS: dict[str, str] = {
     "saturated": "1",
     "F_p": "N",
     "F_c": "N",
+    "y_m": "m",
 }
 
 

@@ -78,3 +78,14 @@ class Task:
         def harmonic(t: float) -> float:
             return y_g0 + A * sin(w * t + phi)
         return harmonic
+
+    def derivatives(self):
+        """Closure ``t -> (y_g', y_g'')`` (m/s, m/s^2), for regulators that take them.
+
+        The step task's derivatives are zero between its jumps (and taken as zero at them).
+        """
+        if self.kind == "step":
+            return lambda t: (0.0, 0.0)
+        A, phi, w = self.A, self.phi, 2.0 * math.pi * self.f
+        sin, cos = math.sin, math.cos
+        return lambda t: (A * w * cos(w * t + phi), -A * w * w * sin(w * t + phi))

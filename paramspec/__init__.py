@@ -48,9 +48,12 @@ class Spec:
     lo_open: bool = False
     hi_open: bool = False
     choices: tuple[float, ...] | None = None
+    boolean: bool = False
 
     def valid_text(self) -> str:
         """The valid range, in interval notation."""
+        if self.boolean:
+            return "true or false"
         if self.choices is not None:
             return "one of {" + ", ".join(f"{c:g}" for c in self.choices) + "}"
         left = "(" if self.lo is None or self.lo_open else "["
@@ -60,7 +63,9 @@ class Spec:
         return f"{left}{lo}, {hi}{right} (finite)"
 
     def accepts(self, value: float) -> bool:
-        """Whether ``value`` is finite and inside the range."""
+        """Whether ``value`` is finite and inside the range (or a bool, for a switch)."""
+        if self.boolean:
+            return isinstance(value, bool)
         if not isinstance(value, int | float) or isinstance(value, bool):
             return False
         if not math.isfinite(value):
@@ -73,7 +78,7 @@ class Spec:
 
 
 def param(
-    default: float,
+    default: float | bool,
     unit: str,
     description: str,
     *,
@@ -83,7 +88,7 @@ def param(
     le: float | None = None,
     choices: tuple[float, ...] | None = None,
 ) -> Any:
-    """A dataclass field that carries its :class:`Spec`."""
+    """A dataclass field that carries its :class:`Spec`; a bool default makes a switch."""
     spec = Spec(
         unit=unit,
         description=description,
@@ -92,6 +97,7 @@ def param(
         lo_open=gt is not None,
         hi_open=lt is not None,
         choices=choices,
+        boolean=isinstance(default, bool),
     )
     return field(default=default, metadata={"spec": spec})
 

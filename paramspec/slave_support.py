@@ -7,6 +7,7 @@ getter or setter, built once, so a call costs a dict lookup and a function call.
 
 from __future__ import annotations
 
+import abc
 import math
 import sys
 from pathlib import Path
@@ -14,6 +15,7 @@ from typing import Any
 
 from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
 from pythonfmu.enums import Fmi2Status
+from pythonfmu.variables import Boolean
 
 from paramspec import ParameterError, specs
 
@@ -44,9 +46,10 @@ def register_parameters(slave: Fmi2Slave, params_cls: type) -> list[str]:
     """
     names = []
     for name, (spec, default) in specs(params_cls).items():
-        setattr(slave, name, float(default))
+        kind = Boolean if spec.boolean else Real
+        setattr(slave, name, bool(default) if spec.boolean else float(default))
         slave.register_variable(
-            Real(
+            kind(
                 name,
                 causality=Fmi2Causality.parameter,
                 variability=Fmi2Variability.fixed,
@@ -62,7 +65,9 @@ def params_from(slave: Fmi2Slave, params_cls: type) -> Any:
 
     Raises :class:`paramspec.ParameterError` for the first invalid value.
     """
-    params = params_cls(**{name: getattr(slave, name) for name in specs(params_cls)})
+    params = params_cls(**{name: (bool(getattr(slave, name)) if spec.boolean
+                                  else getattr(slave, name))
+                           for name, (spec, _) in specs(params_cls).items()})
     params.validate()
     return params
 
@@ -191,3 +196,97 @@ def log_error(slave: Fmi2Slave, message: str) -> None:
 
 
 __all__ += ["ParameterError", "fast_access", "log_error", "params_from"]
+
+
+def regulator_adapter(law_cls: type, params_cls: type, inputs: dict[str, str],
+                      outputs: dict[str, str], flag: tuple[str, str] | None = None):
+    """Class decorator: make a slave the FMI shell of a discrete regulator.
+
+    The regulator object (``law_cls(params)``) provides ``evaluate(*inputs)``, an
+    ``advance()`` of one period ``T_delta`` and attributes named like the outputs. The
+    slave gets: the parameters of ``params_cls``; Real ``inputs`` and ``outputs`` (name ->
+    description); an optional Boolean output ``flag = (name, description)``; outputs valid
+    after initialization and before the first step (recomputed when an input is set); a
+    ``doStep`` of ``n T_delta`` that runs ``n`` periods with the inputs held; and FMI
+    errors with a log message for bad parameters, non-finite inputs and misuse.
+    """
+    names = tuple(inputs)
+
+    def setup(self) -> None:
+        register_parameters(self, params_cls)
+        for name, text in inputs.items():
+            setattr(self, name, 0.0)
+            self.register_variable(Real(name, causality=Fmi2Causality.input, description=text))
+        self._law = law_cls(params_cls())
+        for name, text in outputs.items():
+            self.register_variable(Real(name, causality=Fmi2Causality.output, description=text,
+                                        getter=(lambda n=name: getattr(self._law, n))))
+        if flag is not None:
+            self.register_variable(Boolean(
+                flag[0], causality=Fmi2Causality.output, variability=Fmi2Variability.discrete,
+                description=flag[1], getter=lambda: getattr(self._law, flag[0])))
+        self._tables = AccessTables(self)
+        self._initialized = False
+        self._failed = None  # message of the error that stops this instance
+        self._law.evaluate(*self._inputs())
+
+    def _inputs(self) -> list[float]:
+        return [getattr(self, n) for n in names]
+
+    def _bad_inputs(self) -> str | None:
+        values = self._inputs()
+        if all(math.isfinite(v) for v in values):
+            return None
+        return ", ".join(f"{n} = {v!r}" for n, v in zip(names, values, strict=True))
+
+    def exit_initialization_mode(self):
+        try:
+            self._law = law_cls(params_from(self, params_cls))
+        except ParameterError as exc:
+            self._failed = str(exc)
+            log_error(self, self._failed)
+            return
+        self._initialized = True
+        self._law.evaluate(*self._inputs())
+
+    def do_step(self, current_time, step_size):
+        if self._failed is not None:
+            log_error(self, f"doStep refused: {self._failed}")
+            return False
+        if not self._initialized:
+            log_error(self, "doStep called before fmi2ExitInitializationMode")
+            return False
+        n = check_step(step_size, self._law.params.T_delta)
+        if isinstance(n, str):
+            log_error(self, n)
+            return False
+        bad = self._bad_inputs()
+        if bad is not None:
+            log_error(self, f"non-finite input at t = {current_time!r} s: {bad}")
+            return False
+        law, values = self._law, self._inputs()
+        for _ in range(n):
+            law.advance()
+            law.evaluate(*values)
+        return True
+
+    def _inputs_changed(self):
+        bad = self._bad_inputs()
+        if bad is not None:
+            log_error(self, f"non-finite input: {bad}")
+            return
+        self._law.evaluate(*self._inputs())
+
+    methods = {"_setup_regulator": setup, "_inputs": _inputs, "_bad_inputs": _bad_inputs,
+               "exit_initialization_mode": exit_initialization_mode, "do_step": do_step,
+               "_inputs_changed": _inputs_changed}
+
+    def decorate(cls: type) -> type:
+        for name, fn in methods.items():
+            setattr(cls, name, fn)
+        abc.update_abstractmethods(cls)  # do_step was abstract when the class was made
+        return fast_access(cls)
+    return decorate
+
+
+__all__ += ["regulator_adapter"]

@@ -109,6 +109,23 @@ class Thruster:
         m = 2.0 * drive / (b + disc) if b > 0.0 else (disc - b) / (2.0 * a)
         return s * (t_nn * m * m - t_nv * vp * m)
 
+    def control_for(self, F: float, v: float) -> float:
+        """Control ``u`` (1, unlimited) whose steady thrust at speed ``v`` (m/s) is ``F`` (N).
+
+        The inverse of :meth:`force` in closed form: the propeller speed from the thrust
+        quadratic, then the motor drive it needs. ``F = 0`` gives ``u = 0``; ``|u|`` may
+        exceed 1 when ``F`` is beyond the thruster's range.
+        """
+        if F == 0.0:
+            return 0.0
+        s, coef = (1.0, self._ahead) if F > 0.0 else (-1.0, self._astern)
+        a, b_v, t_nn, t_nv = coef
+        vp = s * v
+        c = t_nv * vp
+        m = (c + math.sqrt(c * c + 4.0 * t_nn * s * F)) / (2.0 * t_nn)
+        drive = max(a * m * m + (self._c_w - b_v * vp) * m, 0.0)
+        return s * (drive + self._tau_r) / (self._c_u * self._k_u)
+
     def dforce_du(self, u: float, v: float, du: float = 1e-6) -> float:
         """dF_p/du (N per unit of u) by central difference."""
         return (self.force(u + du, v) - self.force(u - du, v)) / (2.0 * du)

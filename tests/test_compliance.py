@@ -12,7 +12,7 @@ from fmpy import read_model_description
 from cosim.build import SOURCE_HASH_ENTRY, SOURCES, build_fmu, fmu_is_current
 from cosim.validate import validate_fmu_file
 
-FMUS = ["Regulator", "RovPlant", "Task"]
+FMUS = ["Regulator", "PidRegulator", "InverseDynamics", "RovPlant", "Task"]
 
 
 @pytest.mark.parametrize("name", FMUS)

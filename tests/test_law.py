@@ -127,3 +127,59 @@ def test_discrete_law_reproduces_continuous_law_16():
     e1, e2 = discrete(1e-3), discrete(5e-4)
     assert e2 < 1e-3
     assert 1.6 < e1 / e2 < 2.4  # first-order convergence to the continuous law
+
+
+# --- exit_prediction (docs/overshoot.md) -------------------------------------------------
+
+def _ramp_run(law: LfmRegulator, speed: float, t_end: float):
+    """Feed y_g = 0 and y = -5 + speed t: a vehicle coming up at a constant speed (m/s)."""
+    dt = law.params.T_delta
+    trace = []
+    for j in range(round(t_end / dt)):
+        y = -5.0 + speed * j * dt
+        law.evaluate(0.0, y)
+        trace.append((j * dt, law.e, law.u, law.saturated, law.exits, law.state))
+        law.advance()
+    return trace
+
+
+def test_exit_prediction_leaves_saturation_on_the_reference_tail():
+    p = LfmParameters(exit_prediction=True)
+    law = LfmRegulator(p)
+    trace = _ramp_run(law, 0.5, 9.0)
+    first = next(i for i, row in enumerate(trace) if not row[3])
+    t, e, u, _, _, _ = trace[first]
+    # Leaves when e + T_r de/dt reaches 0: e = T_r * 0.5 m/s = 1 m, at t = 8 s.
+    assert e == pytest.approx(1.0, abs=1e-3) and t == pytest.approx(8.0, abs=2e-3)
+    # Bumpless: u equals the limit it left; the re-initialised state satisfies the law's
+    # sliding relation e' + (2/T_r) e + e_i/T_r^2 = h u_hold/k for e' = -0.5 m/s, with
+    # u_hold = 0 (never unsaturated before) minus the margin du_exit.
+    assert u == 1.0 and trace[first - 1][2] == 1.0
+    e_i, chi_i = law_state_after = trace[first + 1][5]
+    e_i_expected = p.T_r ** 2 * (p.h * (0.0 - p.du_exit) / p.k + 0.5 - 2.0 * e / p.T_r)
+    assert e_i == pytest.approx(e_i_expected + e * p.T_delta, rel=1e-6)
+    assert chi_i == pytest.approx(law_state_after[1])
+    assert trace[-1][4] == 1  # one exit per transient
+
+
+def test_exit_prediction_is_the_paper_law_when_nothing_saturates():
+    a = LfmRegulator(LfmParameters())
+    b = LfmRegulator(LfmParameters(exit_prediction=True))
+    for k in range(5000):
+        y = 0.01 * math.sin(0.003 * k)
+        assert b.step(0.0, y) == a.step(0.0, y)
+    assert a.state == b.state and b.exits == 0
+
+
+def test_exit_prediction_needs_a_full_window_of_saturation():
+    # A short saturated burst (shorter than T_w) is left the paper's way.
+    law = LfmRegulator(LfmParameters(exit_prediction=True, T_w=2.0))
+    _ramp_run(law, 4.0, 1.2)  # reaches the task within 1.25 s
+    assert law.exits == 0
+
+
+def test_exit_prediction_window_must_hold_two_periods():
+    with pytest.raises(ParameterError, match="T_w"):
+        LfmRegulator(LfmParameters(exit_prediction=True, T_w=0.001))
+    with pytest.raises(ParameterError, match="exit_prediction"):
+        LfmRegulator(LfmParameters(exit_prediction=1.0))

@@ -1,0 +1,57 @@
+"""Figure of docs/overshoot.md: the paper's law and exit prediction on step and payload.
+
+Run from the repository root: ``python benchmarks/overshoot_figure.py`` (about 15 s; plain
+models, which equal the FMUs to 1e-12, see tests/test_baselines_fmu.py).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+
+from cosim.master import RunConfig
+from cosim.metrics import compute_metrics
+from cosim.plainloop import run_plain
+from cosim.scenarios import SCENARIOS
+
+OUT = Path(__file__).resolve().parent.parent / "docs" / "figures" / "overshoot.png"
+
+
+def main() -> None:
+    fig, axes = plt.subplots(3, 2, figsize=(11, 8.5), sharex="col")
+    for col, (name, window) in enumerate((("step", (0.0, 25.0)), ("payload", (50.0, 75.0)))):
+        sc = SCENARIOS[name]
+        for on, style in ((False, "C3"), (True, "C0")):
+            cfg = RunConfig(task=sc.task, plant_parameters=dict(sc.plant_parameters),
+                            regulator_parameters={"exit_prediction": on})
+            r = run_plain(cfg, "lfm")
+            m = compute_metrics(r)
+            label = (f"{'exit prediction' if on else 'paper law'}: overshoot "
+                     f"{m.overshoot_m:.3f} m, settling {m.settling_time_s:.1f} s")
+            sel = (r.time >= window[0]) & (r.time <= window[1])
+            t = r.time[sel]
+            if not on:
+                axes[0, col].plot(t, r["y_g"][sel], "k--", lw=1, label="task $y_g$")
+            axes[0, col].plot(t, r["y"][sel], style, lw=1.4, label=label)
+            axes[1, col].plot(t, r["u"][sel], style, lw=1.1)
+            axes[2, col].plot(t, r["e_i"][sel], style, lw=1.1)
+        axes[0, col].set_title(f"{name}: {sc.description}", fontsize=9)
+        axes[0, col].legend(fontsize=7, loc="lower right")
+        axes[2, col].set_xlabel("time t (s)")
+    axes[0, 0].set_ylabel("y (m, up)")
+    axes[1, 0].set_ylabel("u (1)")
+    axes[2, 0].set_ylabel("$e_i$ (m s)")
+    for ax in axes.flat:
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    OUT.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(OUT, dpi=100)
+    print(OUT)
+
+
+if __name__ == "__main__":
+    main()

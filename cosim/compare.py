@@ -1,0 +1,171 @@
+"""Every regulator on every scenario: the table, the overlaid figures, the summary.
+
+``python -m cosim compare`` writes into ``results/compare/``: ``table.csv`` and
+``table.md`` (one row per scenario and regulator), ``compare.json`` (the same with run
+metadata) and ``<scenario>.png`` (depth and control of all regulators overlaid); with
+``--docs`` it also puts the Markdown table into a marked section of that file.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from cosim.master import RunConfig, run_cosimulation
+from cosim.metrics import compute_metrics
+from cosim.regulators import REGULATORS
+from cosim.results import SimulationResult
+from cosim.scenarios import SCENARIOS
+
+__all__ = ["ComparisonRow", "effort", "run_comparison", "update_docs"]
+
+DOCS_BEGIN = "<!-- compare:begin (written by python -m cosim compare --docs) -->"
+DOCS_END = "<!-- compare:end -->"
+_PLOT_EVERY = 10  # samples kept for the figures (10 ms at the default step)
+
+
+@dataclass(frozen=True)
+class ComparisonRow:
+    """Figures of merit of one regulator on one scenario (SI units)."""
+
+    scenario: str
+    regulator: str
+    status: str
+    overshoot_m: float
+    settling_time_s: float
+    rms_error_m: float
+    max_abs_error_m: float
+    effort_rms_u: float
+    u_variation_per_s: float
+    saturation_fraction: float
+
+
+def effort(result: SimulationResult) -> tuple[float, float]:
+    """Control effort: RMS of ``u`` (1) and its total variation per second (1/s)."""
+    u, t = result["u"], result.time
+    if len(u) < 2:
+        return float("nan"), float("nan")
+    return float(np.sqrt(np.mean(u * u))), float(np.sum(np.abs(np.diff(u))) / (t[-1] - t[0]))
+
+
+def run_comparison(fmu_dir: Path, out: Path, *, scenarios: list[str], regulators: list[str],
+                   duration: float = 100.0, dt: float = 0.001, plots: bool = True,
+                   report: Callable[[str], None] = print) -> list[ComparisonRow]:
+    """Run each regulator FMU of ``regulators`` with ``RovPlant.fmu`` on each scenario.
+
+    A run that fails part-way gives its metrics over what it computed and status
+    ``failed``; the comparison goes on.
+    """
+    out.mkdir(parents=True, exist_ok=True)
+    rows: list[ComparisonRow] = []
+    runs = {}
+    for s_name in scenarios:
+        sc = SCENARIOS[s_name]
+        traces = {}
+        for r_name in regulators:
+            choice = REGULATORS[r_name]
+            config = RunConfig(task=sc.task, duration=duration, dt=dt,
+                               regulator_parameters=dict(choice.parameters),
+                               plant_parameters=dict(sc.plant_parameters),
+                               noise_std=sc.noise_std, noise_seed=sc.noise_seed)
+            result = run_cosimulation(fmu_dir / f"{choice.fmu}.fmu", fmu_dir / "RovPlant.fmu",
+                                      config, progress=False)
+            m = compute_metrics(result)
+            rms_u, tv = effort(result)
+            row = ComparisonRow(s_name, r_name, result.metadata["status"], m.overshoot_m,
+                                m.settling_time_s, m.rms_error_m, m.max_abs_error_m, rms_u, tv,
+                                m.saturation_fraction)
+            rows.append(row)
+            runs[f"{s_name}/{r_name}"] = {"stop_reason": result.metadata["stop_reason"],
+                                          "wall_time_s": result.metadata["wall_time_s"],
+                                          "regulator_parameters": choice.parameters}
+            report(f"{s_name:<12} {r_name:<9} overshoot {m.overshoot_m:6.3f} m  settling "
+                   f"{m.settling_time_s:6.2f} s  rms {m.rms_error_m:7.4f} m  "
+                   f"({result.metadata['wall_time_s']:.1f} s)")
+            sl = slice(0, result.n, _PLOT_EVERY)
+            traces[r_name] = (result.time[sl], result["y"][sl], result["u"][sl],
+                              result["y_g"][sl])
+        if plots:
+            _plot(out / f"{s_name}.png", sc, traces)
+    _write_tables(out, rows, runs, duration, dt)
+    return rows
+
+
+def _cell(x: float, digits: int) -> str:
+    return "n/a" if not math.isfinite(x) else f"{x:.{digits}f}"
+
+
+def markdown_table(rows: list[ComparisonRow]) -> str:
+    """The table as Markdown (one row per scenario and regulator)."""
+    head = ("| scenario | regulator | overshoot (m) | settling (s) | RMS error (m) | "
+            "max error (m) | RMS u | u variation (1/s) | saturated | status |\n"
+            "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | --- |\n")
+    lines = [f"| {r.scenario} | {REGULATORS[r.regulator].label} | {_cell(r.overshoot_m, 3)} | "
+             f"{_cell(r.settling_time_s, 1)} | {_cell(r.rms_error_m, 4)} | "
+             f"{_cell(r.max_abs_error_m, 3)} | {_cell(r.effort_rms_u, 3)} | "
+             f"{_cell(r.u_variation_per_s, 2)} | {_cell(100 * r.saturation_fraction, 0)} % | "
+             f"{r.status} |" for r in rows]
+    return head + "\n".join(lines) + "\n"
+
+
+def _write_tables(out: Path, rows, runs, duration, dt) -> None:
+    fields = list(asdict(rows[0])) if rows else []
+    with (out / "table.csv").open("w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=fields)
+        w.writeheader()
+        for r in rows:
+            w.writerow(asdict(r))
+    (out / "table.md").write_text(markdown_table(rows))
+
+    def finite(x):
+        return x if not isinstance(x, float) or math.isfinite(x) else None
+    (out / "compare.json").write_text(json.dumps(
+        {"duration_s": duration, "dt_s": dt,
+         "rows": [{k: finite(v) for k, v in asdict(r).items()} for r in rows], "runs": runs},
+        indent=2) + "\n")
+
+
+def update_docs(path: Path, rows: list[ComparisonRow], note: str) -> None:
+    """Replace the marked section of ``path`` (appended if absent) with the table."""
+    text = path.read_text() if path.is_file() else ""
+    block = f"{DOCS_BEGIN}\n{note}\n\n{markdown_table(rows)}{DOCS_END}"
+    if DOCS_BEGIN in text and DOCS_END in text:
+        start = text.index(DOCS_BEGIN)
+        end = text.index(DOCS_END) + len(DOCS_END)
+        text = text[:start] + block + text[end:]
+    else:
+        text = text.rstrip("\n") + "\n\n" + block + "\n"
+    path.write_text(text)
+
+
+def _plot(path: Path, scenario, traces) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (ax_y, ax_u) = plt.subplots(2, 1, figsize=(9, 7), sharex=True)
+    first = next(iter(traces.values()), None)
+    if first is not None:
+        ax_y.plot(first[0], first[3], "k--", lw=1.1, label="task $y_g$")
+    for i, (name, (t, y, u, _)) in enumerate(traces.items()):
+        label = REGULATORS[name].label
+        ax_y.plot(t, y, color=f"C{i}", lw=1.3, label=label)
+        ax_u.plot(t, u, color=f"C{i}", lw=0.9, alpha=0.8, label=label)
+    ax_y.set_ylabel("vertical position y (m, up)")
+    ax_y.legend(loc="best", fontsize=8)
+    ax_y.grid(alpha=0.3)
+    ax_u.set_ylabel("control signal u (1)")
+    ax_u.set_xlabel("time t (s)")
+    ax_u.set_ylim(-1.1, 1.1)
+    ax_u.grid(alpha=0.3)
+    fig.suptitle(f"{scenario.name}: {scenario.description}")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)

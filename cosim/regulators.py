@@ -1,0 +1,64 @@
+"""The regulators the master can run, by name: the FMU each is built as, the plain law
+it wraps (for the FMI-free reference loop) and the parameters that make the choice."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from paramspec import specs
+from regulator.inverse import InverseDynamics, InverseParameters
+from regulator.law import LfmParameters, LfmRegulator
+from regulator.pid import PidParameters, PidRegulator
+
+__all__ = ["REGULATORS", "RegulatorChoice", "plain_parameters"]
+
+
+@dataclass(frozen=True)
+class RegulatorChoice:
+    """One regulator of a comparison.
+
+    Attributes
+    ----------
+    name : str
+        Short name used on the command line.
+    label : str
+        Legend text.
+    fmu : str
+        FMU name (``fmus/<fmu>.fmu``).
+    law, params : type
+        The plain regulator class and its parameter dataclass.
+    parameters : dict
+        Parameter values that distinguish this choice (set in the FMU).
+    """
+
+    name: str
+    label: str
+    fmu: str
+    law: type
+    params: type
+    parameters: dict = field(default_factory=dict)
+
+
+REGULATORS: dict[str, RegulatorChoice] = {
+    c.name: c for c in (
+        RegulatorChoice("lfm", "LFM, paper", "Regulator", LfmRegulator, LfmParameters),
+        RegulatorChoice("lfm-exit", "LFM + exit prediction", "Regulator", LfmRegulator,
+                        LfmParameters, {"exit_prediction": True}),
+        RegulatorChoice("pid", "PID", "PidRegulator", PidRegulator, PidParameters),
+        RegulatorChoice("inverse", "inverse dynamics", "InverseDynamics", InverseDynamics,
+                        InverseParameters),
+    )
+}
+
+
+def plain_parameters(params_cls: type, values: dict) -> object:
+    """``params_cls`` from ``values`` given as numbers, bools or text (as ``--set`` gives)."""
+    declared = specs(params_cls)
+    out = {}
+    for name, raw in values.items():
+        spec = declared[name][0] if name in declared else None
+        if spec is not None and spec.boolean:
+            out[name] = raw if isinstance(raw, bool) else str(raw).lower() in ("true", "1")
+        else:
+            out[name] = float(raw)
+    return params_cls(**out)

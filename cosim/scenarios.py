@@ -1,0 +1,61 @@
+"""Named experiments: the paper's two (nominal) and the uncertainty study.
+
+In every scenario the regulator's parameters are the same; only the plant, the task or
+the measurement changes. ``python -m cosim run --scenario NAME``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from cosim.tasks import Task
+
+__all__ = ["SCENARIOS", "Scenario"]
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A task, plant parameters and measurement noise.
+
+    Attributes
+    ----------
+    name : str
+        Name on the command line.
+    description : str
+        One line for tables.
+    task : Task
+        The task signal.
+    plant_parameters : dict
+        :class:`plant.rov.RovParameters` values differing from the nominal plant.
+    noise_std : float
+        White noise on the measured ``y`` (m).
+    noise_seed : int
+        Seed of the noise.
+    """
+
+    name: str
+    description: str
+    task: Task
+    plant_parameters: dict = field(default_factory=dict)
+    noise_std: float = 0.0
+    noise_seed: int = 0
+
+
+_STEP = Task.paper("step")
+
+SCENARIOS: dict[str, Scenario] = {
+    s.name: s for s in (
+        Scenario("step", "paper's step-like task (22), nominal plant", _STEP),
+        Scenario("harmonic", "paper's harmonic task (23), nominal plant", Task.paper("harmonic")),
+        Scenario("payload", "step task; an artifact of 40 kg captured at t = 60 s", _STEP,
+                 {"m_payload": 40.0, "t_payload": 60.0}),
+        Scenario("current", "step task; the current drops from 1 m/s to 0 at t = 40 s", _STEP,
+                 {"dv_wg": 1.0, "t_current": 40.0}),
+        Scenario("thrust-loss", "step task; thruster efficiency 70 % from t = 0", _STEP,
+                 {"eta_T": 0.7}),
+        Scenario("tether-long", "step task; 70 m of tether released instead of 50 m", _STEP,
+                 {"L_c": 70.0}),
+        Scenario("noise", "step task; white noise of 2 cm std on the measured y (seed 1)",
+                 _STEP, noise_std=0.02, noise_seed=1),
+    )
+}
