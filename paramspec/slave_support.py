@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import abc
 import math
+import operator
 import sys
 from pathlib import Path
 from typing import Any
@@ -211,6 +212,7 @@ def regulator_adapter(law_cls: type, params_cls: type, inputs: dict[str, str],
     errors with a log message for bad parameters, non-finite inputs and misuse.
     """
     names = tuple(inputs)
+    read_inputs = operator.attrgetter(*names)  # a tuple, built in C: set_real is hot
 
     def setup(self) -> None:
         register_parameters(self, params_cls)
@@ -230,12 +232,12 @@ def regulator_adapter(law_cls: type, params_cls: type, inputs: dict[str, str],
         self._failed = None  # message of the error that stops this instance
         self._law.evaluate(*self._inputs())
 
-    def _inputs(self) -> list[float]:
-        return [getattr(self, n) for n in names]
+    def _inputs(self) -> tuple[float, ...]:
+        return read_inputs(self)
 
     def _bad_inputs(self) -> str | None:
-        values = self._inputs()
-        if all(math.isfinite(v) for v in values):
+        values = read_inputs(self)
+        if all(map(math.isfinite, values)):
             return None
         return ", ".join(f"{n} = {v!r}" for n, v in zip(names, values, strict=True))
 
@@ -271,11 +273,11 @@ def regulator_adapter(law_cls: type, params_cls: type, inputs: dict[str, str],
         return True
 
     def _inputs_changed(self):
-        bad = self._bad_inputs()
-        if bad is not None:
-            log_error(self, f"non-finite input: {bad}")
+        values = read_inputs(self)
+        if not all(map(math.isfinite, values)):
+            log_error(self, f"non-finite input: {self._bad_inputs()}")
             return
-        self._law.evaluate(*self._inputs())
+        self._law.evaluate(*values)
 
     methods = {"_setup_regulator": setup, "_inputs": _inputs, "_bad_inputs": _bad_inputs,
                "exit_initialization_mode": exit_initialization_mode, "do_step": do_step,
