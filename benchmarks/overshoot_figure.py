@@ -13,7 +13,6 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 
-from cosim.master import RunConfig
 from cosim.metrics import compute_metrics
 from cosim.plainloop import run_plain
 from cosim.scenarios import SCENARIOS
@@ -26,8 +25,7 @@ def main() -> None:
     for col, (name, window) in enumerate((("step", (0.0, 25.0)), ("payload", (50.0, 75.0)))):
         sc = SCENARIOS[name]
         for on, style in ((False, "C3"), (True, "C0")):
-            cfg = RunConfig(task=sc.task, plant_parameters=dict(sc.plant_parameters),
-                            regulator_parameters={"exit_prediction": on})
+            cfg = sc.config({"exit_prediction": on})
             r = run_plain(cfg, "lfm")
             m = compute_metrics(r)
             label = (f"{'exit prediction' if on else 'paper law'}: overshoot "

@@ -136,9 +136,10 @@ def _built_fmus() -> None:
 
 def _run(args: argparse.Namespace) -> int:
     from cosim.fmu import FmuError
-    from cosim.master import OverrideError, RunConfig, parse_overrides, run_cosimulation
+    from cosim.master import OverrideError, parse_overrides, run_cosimulation
     from cosim.metrics import compute_metrics
     from cosim.regulators import REGULATORS
+    from cosim.results import json_safe
     from cosim.scenarios import SCENARIOS
 
     scenarios = tuple(SCENARIOS) if args.scenario == "all" else (args.scenario,)
@@ -157,13 +158,9 @@ def _run(args: argparse.Namespace) -> int:
     rows, failed = [], None
     for name in scenarios:
         sc = SCENARIOS[name]
-        config = RunConfig(
-            task=sc.task, duration=args.duration, dt=args.dt, coupling=args.coupling,
-            output_interval=args.output_interval,
-            regulator_parameters=dict(choice.parameters) | overrides["regulator"],
-            plant_parameters=dict(sc.plant_parameters) | overrides["plant"],
-            noise_std=sc.noise_std, noise_seed=sc.noise_seed,
-        )
+        config = sc.config(choice.parameters | overrides["regulator"], overrides["plant"],
+                           duration=args.duration, dt=args.dt, coupling=args.coupling,
+                           output_interval=args.output_interval)
         try:
             config.check()
             result = run_cosimulation(reg_path, plant_path, config, csv_path=out / f"{name}.csv")
@@ -172,7 +169,7 @@ def _run(args: argparse.Namespace) -> int:
         metrics = compute_metrics(result)
         report = {"scenario": name, "description": sc.description, "controller": choice.name,
                   **metrics.as_dict(), "run": result.metadata}
-        (out / f"{name}.json").write_text(json.dumps(_finite_or_null(report), indent=2,
+        (out / f"{name}.json").write_text(json.dumps(json_safe(report), indent=2,
                                                      default=str) + "\n")
         if not args.no_plot and result.n > 1:
             from cosim.plots import plot_run
@@ -219,9 +216,7 @@ def _compare(args: argparse.Namespace) -> int:
 
 
 def _scenario_names() -> tuple[str, ...]:
-    from cosim.scenarios import SCENARIOS
-
-    return tuple(SCENARIOS)
+    return tuple(_scenarios())
 
 
 def _scenarios():
@@ -234,17 +229,6 @@ def _controller_names() -> tuple[str, ...]:
     from cosim.regulators import REGULATORS
 
     return tuple(REGULATORS)
-
-
-def _finite_or_null(obj):
-    """NaN and infinities as JSON null (a metric that is undefined for a short run)."""
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {k: _finite_or_null(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_finite_or_null(v) for v in obj]
-    return obj
 
 
 def _print_table(rows) -> None:

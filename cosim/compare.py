@@ -17,10 +17,10 @@ from pathlib import Path
 
 import numpy as np
 
-from cosim.master import RunConfig, run_cosimulation
+from cosim.master import run_cosimulation
 from cosim.metrics import compute_metrics
 from cosim.regulators import REGULATORS
-from cosim.results import SimulationResult
+from cosim.results import SimulationResult, json_safe
 from cosim.scenarios import SCENARIOS
 
 __all__ = ["ComparisonRow", "effort", "run_comparison", "update_docs"]
@@ -70,10 +70,7 @@ def run_comparison(fmu_dir: Path, out: Path, *, scenarios: list[str], regulators
         traces = {}
         for r_name in regulators:
             choice = REGULATORS[r_name]
-            config = RunConfig(task=sc.task, duration=duration, dt=dt,
-                               regulator_parameters=dict(choice.parameters),
-                               plant_parameters=dict(sc.plant_parameters),
-                               noise_std=sc.noise_std, noise_seed=sc.noise_seed)
+            config = sc.config(choice.parameters, duration=duration, dt=dt)
             result = run_cosimulation(fmu_dir / f"{choice.fmu}.fmu", fmu_dir / "RovPlant.fmu",
                                       config, progress=False)
             m = compute_metrics(result)
@@ -122,12 +119,8 @@ def _write_tables(out: Path, rows, runs, duration, dt) -> None:
         for r in rows:
             w.writerow(asdict(r))
     (out / "table.md").write_text(markdown_table(rows))
-
-    def finite(x):
-        return x if not isinstance(x, float) or math.isfinite(x) else None
-    (out / "compare.json").write_text(json.dumps(
-        {"duration_s": duration, "dt_s": dt,
-         "rows": [{k: finite(v) for k, v in asdict(r).items()} for r in rows], "runs": runs},
+    (out / "compare.json").write_text(json.dumps(json_safe(
+        {"duration_s": duration, "dt_s": dt, "rows": [asdict(r) for r in rows], "runs": runs}),
         indent=2) + "\n")
 
 

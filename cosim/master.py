@@ -264,7 +264,6 @@ def _loop(reg, pl, reg_opt, pl_opt, config, data, stream, progress):
     col = {name: i for i, name in enumerate(SIGNALS)}
     reg_in_names = ["y_g", "y"] + [x for x in ("v", "y_g_dot", "y_g_ddot") if x in reg_opt]
     n_in = len(reg_in_names)
-    needs_v = "v" in reg_opt
     i_v, i_rate, i_acc = (reg_in_names.index(x) if x in reg_in_names else None
                           for x in ("v", "y_g_dot", "y_g_ddot"))
     reg_in = vrs(reg, reg_in_names)
@@ -314,8 +313,8 @@ def _loop(reg, pl, reg_opt, pl_opt, config, data, stream, progress):
     # On steps that are not kept (output interval coarser than dt) only the calls the
     # loop needs are made: u from the regulator, y from the plant.
     reg_u_vr = vrs(reg, ["u"])
-    pl_y_vr = vrs(pl, ["y", "v"] if needs_v else ["y"])
-    n_pl_y = 2 if needs_v else 1
+    pl_y_vr = vrs(pl, ["y", "v"] if i_v is not None else ["y"])
+    n_pl_y = len(pl_y_vr)
 
     def fill_inputs(k: int, t: float, y_g: float) -> None:
         """The regulator's input values at step k (measurement noise, optional inputs)."""

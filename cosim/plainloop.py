@@ -12,7 +12,7 @@ from cosim.master import RunConfig
 from cosim.noise import MeasurementNoise
 from cosim.regulators import REGULATORS, plain_parameters
 from cosim.results import SIGNALS, SimulationResult
-from plant.rov import RovModel
+from plant.rov import RovModel, RovParameters
 
 __all__ = ["run_plain"]
 
@@ -24,8 +24,6 @@ def run_plain(config: RunConfig, regulator: str = "lfm") -> SimulationResult:
     ``config.regulator_parameters`` and ``config.plant_parameters`` are keyword
     arguments of its parameter class and of :class:`plant.rov.RovParameters`.
     """
-    from plant.rov import RovParameters
-
     config.check()
     choice = REGULATORS[regulator]
     reg = choice.law(plain_parameters(choice.params,
@@ -49,8 +47,8 @@ def run_plain(config: RunConfig, regulator: str = "lfm") -> SimulationResult:
         return [values[x] for x in wants]
 
     nan = float("nan")
-    held = inputs(0, t0, task(t0))
-    if jacobi:
+    if jacobi:  # the first step's regulator output comes from the initial inputs
+        held = inputs(0, t0, task(t0))
         reg.evaluate(*held)
     for k in range(n + 1):
         t = t0 + k * dt

@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO
 
 import numpy as np
 
-__all__ = ["SIGNALS", "CsvStream", "SimulationResult"]
+__all__ = ["SIGNALS", "CsvStream", "SimulationResult", "json_safe"]
 
 #: Recorded signals, in CSV column order, with their SI units. ``y`` is the true position,
 #: ``y_m`` the measurement the regulator got (``y`` plus the scenario's noise).
@@ -27,6 +28,17 @@ SIGNALS: dict[str, str] = {
     "F_c": "N",
     "y_m": "m",
 }
+
+
+def json_safe(obj):
+    """``obj`` with NaN and infinities as ``None`` (JSON null): a metric a run left undefined."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [json_safe(v) for v in obj]
+    return obj
 
 
 @dataclass

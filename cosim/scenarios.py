@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from cosim.master import RunConfig
 from cosim.tasks import Task
 
 __all__ = ["SCENARIOS", "Scenario"]
@@ -39,6 +40,14 @@ class Scenario:
     plant_parameters: dict = field(default_factory=dict)
     noise_std: float = 0.0
     noise_seed: int = 0
+
+    def config(self, regulator_parameters: dict | None = None,
+               plant_parameters: dict | None = None, **run) -> RunConfig:
+        """The :class:`RunConfig` of this scenario; ``plant_parameters`` override the
+        scenario's own, ``run`` sets the other fields (duration, dt, coupling, ...)."""
+        return RunConfig(task=self.task, regulator_parameters=dict(regulator_parameters or {}),
+                         plant_parameters=self.plant_parameters | (plant_parameters or {}),
+                         noise_std=self.noise_std, noise_seed=self.noise_seed, **run)
 
 
 _STEP = Task.paper("step")

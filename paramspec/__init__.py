@@ -11,7 +11,7 @@ import math
 from dataclasses import MISSING, Field, dataclass, field, fields
 from typing import Any
 
-__all__ = ["ParameterError", "Spec", "param", "spec_of", "specs", "validate"]
+__all__ = ["ParameterError", "Spec", "check_limits", "param", "spec_of", "specs", "validate"]
 
 
 class ParameterError(ValueError):
@@ -126,3 +126,10 @@ def validate(obj: Any) -> None:
         s = spec_of(f)
         if not s.accepts(value):
             raise ParameterError(f.name, value, s.valid_text(), s.unit)
+
+
+def check_limits(obj: Any, lo: str = "u_min", hi: str = "u_max") -> None:
+    """Raise :class:`ParameterError` on ``lo`` unless ``obj.lo < obj.hi`` (control limits)."""
+    a, b = getattr(obj, lo), getattr(obj, hi)
+    if not a < b:
+        raise ParameterError(lo, a, f"(-inf, {hi} = {b:g})")

@@ -230,15 +230,9 @@ def regulator_adapter(law_cls: type, params_cls: type, inputs: dict[str, str],
         self._tables = AccessTables(self)
         self._initialized = False
         self._failed = None  # message of the error that stops this instance
-        self._law.evaluate(*self._inputs())
+        self._law.evaluate(*read_inputs(self))
 
-    def _inputs(self) -> tuple[float, ...]:
-        return read_inputs(self)
-
-    def _bad_inputs(self) -> str | None:
-        values = read_inputs(self)
-        if all(map(math.isfinite, values)):
-            return None
+    def describe(values) -> str:
         return ", ".join(f"{n} = {v!r}" for n, v in zip(names, values, strict=True))
 
     def exit_initialization_mode(self):
@@ -249,7 +243,7 @@ def regulator_adapter(law_cls: type, params_cls: type, inputs: dict[str, str],
             log_error(self, self._failed)
             return
         self._initialized = True
-        self._law.evaluate(*self._inputs())
+        self._law.evaluate(*read_inputs(self))
 
     def do_step(self, current_time, step_size):
         if self._failed is not None:
@@ -262,11 +256,11 @@ def regulator_adapter(law_cls: type, params_cls: type, inputs: dict[str, str],
         if isinstance(n, str):
             log_error(self, n)
             return False
-        bad = self._bad_inputs()
-        if bad is not None:
-            log_error(self, f"non-finite input at t = {current_time!r} s: {bad}")
+        values = read_inputs(self)
+        if not all(map(math.isfinite, values)):
+            log_error(self, f"non-finite input at t = {current_time!r} s: {describe(values)}")
             return False
-        law, values = self._law, self._inputs()
+        law = self._law
         for _ in range(n):
             law.advance()
             law.evaluate(*values)
@@ -275,13 +269,12 @@ def regulator_adapter(law_cls: type, params_cls: type, inputs: dict[str, str],
     def _inputs_changed(self):
         values = read_inputs(self)
         if not all(map(math.isfinite, values)):
-            log_error(self, f"non-finite input: {self._bad_inputs()}")
+            log_error(self, f"non-finite input: {describe(values)}")
             return
         self._law.evaluate(*values)
 
-    methods = {"_setup_regulator": setup, "_inputs": _inputs, "_bad_inputs": _bad_inputs,
-               "exit_initialization_mode": exit_initialization_mode, "do_step": do_step,
-               "_inputs_changed": _inputs_changed}
+    methods = {"_setup_regulator": setup, "exit_initialization_mode": exit_initialization_mode,
+               "do_step": do_step, "_inputs_changed": _inputs_changed}
 
     def decorate(cls: type) -> type:
         for name, fn in methods.items():

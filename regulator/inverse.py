@@ -20,7 +20,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from paramspec import ParameterError, param, validate
+from paramspec import check_limits, param, validate
 from plant.propulsion import Thruster
 from plant.rov import RovParameters, tether_table
 
@@ -44,8 +44,7 @@ class InverseParameters:
     def validate(self) -> None:
         """Raise :class:`paramspec.ParameterError` naming the first invalid parameter."""
         validate(self)
-        if not self.u_min < self.u_max:
-            raise ParameterError("u_min", self.u_min, f"(-inf, u_max = {self.u_max:g})")
+        check_limits(self)
         self.model().validate()
 
     def model(self) -> RovParameters:

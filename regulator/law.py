@@ -29,7 +29,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from paramspec import ParameterError, param, validate
+from paramspec import ParameterError, check_limits, param, validate
 
 __all__ = ["LfmParameters", "LfmRegulator"]
 
@@ -60,8 +60,7 @@ class LfmParameters:
     def validate(self) -> None:
         """Raise :class:`paramspec.ParameterError` naming the first invalid parameter."""
         validate(self)
-        if not self.u_min < self.u_max:
-            raise ParameterError("u_min", self.u_min, f"(-inf, u_max = {self.u_max:g})")
+        check_limits(self)
         if round(self.T_w / self.T_delta) < 2:
             raise ParameterError("T_w", self.T_w, f"[2 T_delta = {2 * self.T_delta:g}, 60]", "s")
 
@@ -99,7 +98,7 @@ class LfmRegulator:
     INPUTS = ("y_g", "y")
 
     __slots__ = (
-        "_a_e", "_a_i", "_c_chi", "_dt", "_h", "_half", "_hi", "_lo", "_pending",
+        "_a_e", "_a_i", "_c_chi", "_dt", "_exiting", "_h", "_half", "_hi", "_lo",
         "_predict", "_ring", "_ring_pos", "_run", "_state_chi", "_state_e", "_sum_new",
         "_sum_old", "_toward", "_w_f", "chi_i", "e", "e_i", "exits", "params", "saturated",
         "u", "u_hat", "u_hold",
@@ -131,7 +130,7 @@ class LfmRegulator:
         self._sum_old = self._sum_new = 0.0
         self._run = 0
         self._toward = False
-        self._pending = None
+        self._exiting = False
         self.u_hold = 0.0
         self.exits = 0
         self.evaluate(0.0, 0.0)
@@ -162,13 +161,15 @@ class LfmRegulator:
         else:
             u, s = u_hat, False
         if self._predict:
-            self._pending = None
+            self._exiting = False
             # Saturated towards the task (pushing y towards y_g), as in a step transient.
             self._toward = s and (u > 0.0) == (self._a_e * e > 0.0)
             if self._toward and self._run >= 2 * self._half:
                 exit_state = self._exit_state(e, u)
                 if exit_state is not None:
-                    self._pending = exit_state
+                    # advance() integrates from these re-initialised values (self.e_i,
+                    # self.chi_i), since the sample is no longer saturated.
+                    self._exiting = True
                     e_i, chi_i = exit_state
                     u_hat, s = u, False
         self.e, self.e_i, self.chi_i = e, e_i, chi_i
@@ -218,7 +219,7 @@ class LfmRegulator:
         self._sum_new += self.e - middle
         ring[pos] = self.e
         self._ring_pos = (pos + 1) % len(ring)
-        if self._pending is not None:
+        if self._exiting:
             self.exits += 1
             self._run = 0
         else:

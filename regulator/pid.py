@@ -22,7 +22,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from paramspec import ParameterError, param, validate
+from paramspec import check_limits, param, validate
 
 __all__ = ["PidParameters", "PidRegulator", "tune_pid"]
 
@@ -66,8 +66,7 @@ class PidParameters:
     def validate(self) -> None:
         """Raise :class:`paramspec.ParameterError` naming the first invalid parameter."""
         validate(self)
-        if not self.u_min < self.u_max:
-            raise ParameterError("u_min", self.u_min, f"(-inf, u_max = {self.u_max:g})")
+        check_limits(self)
 
 
 class PidRegulator:

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cosim.master import RunConfig, run_cosimulation
+from cosim.master import run_cosimulation
 from cosim.metrics import _segments, compute_metrics
 from cosim.scenarios import SCENARIOS
 
@@ -31,8 +31,7 @@ def test_exit_prediction_removes_the_overshoot(regulator_fmu, plant_fmu, scenari
     sc = SCENARIOS[scenario]
 
     def run(on: bool):
-        cfg = RunConfig(task=sc.task, plant_parameters=dict(sc.plant_parameters),
-                        regulator_parameters={"exit_prediction": on})
+        cfg = sc.config({"exit_prediction": on})
         res = run_cosimulation(regulator_fmu, plant_fmu, cfg, progress=False)
         assert res.completed
         return res, compute_metrics(res)
