@@ -13,7 +13,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 
-from cosim.metrics import compute_metrics
+from cosim.study.metrics import compute_metrics
 from cosim.plainloop import run_plain
 from cosim.scenarios import SCENARIOS
 

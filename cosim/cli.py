@@ -32,7 +32,7 @@ def _build(args: argparse.Namespace) -> int:
 
 def _validate(args: argparse.Namespace) -> int:
     from cosim.build import FMU_NAMES, build_all
-    from cosim.validate import validate_fmu_file
+    from cosim.fmi.validate import validate_fmu_file
 
     if args.fmus:
         paths = [Path(p) for p in args.fmus]
@@ -52,7 +52,7 @@ def _validate(args: argparse.Namespace) -> int:
 
 
 def _bench(args: argparse.Namespace) -> int:
-    from cosim.bench import DRIVERS, run_benchmark
+    from cosim.study.bench import DRIVERS, run_benchmark
     from cosim.build import build_all
 
     build_all(FMU_DIR)
@@ -135,9 +135,9 @@ def _built_fmus() -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from cosim.fmu import FmuError
+    from cosim.fmi.instance import FmuError
     from cosim.master import OverrideError, parse_overrides, run_cosimulation
-    from cosim.metrics import compute_metrics
+    from cosim.study.metrics import compute_metrics
     from cosim.regulators import REGULATORS
     from cosim.results import json_safe
     from cosim.scenarios import SCENARIOS
@@ -172,7 +172,7 @@ def _run(args: argparse.Namespace) -> int:
         (out / f"{name}.json").write_text(json.dumps(json_safe(report), indent=2,
                                                      default=str) + "\n")
         if not args.no_plot and result.n > 1:
-            from cosim.plots import plot_run
+            from cosim.study.plots import plot_run
 
             title = (f"{name}: {sc.description}\n{choice.label} regulator "
                      f"({config.coupling}, T_delta = {config.dt * 1e3:g} ms)")
@@ -191,8 +191,8 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def _compare(args: argparse.Namespace) -> int:
-    from cosim.compare import run_comparison, update_docs
-    from cosim.fmu import FmuError
+    from cosim.study.compare import run_comparison, update_docs
+    from cosim.fmi.instance import FmuError
 
     out = Path(args.out)
     _writable(out)

@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cosim.fmu import FmuInstance, InterfaceError, Port
+from cosim.fmi.instance import FmuInstance, InterfaceError, Port
 from cosim.noise import MeasurementNoise
 from cosim.results import SIGNALS, CsvStream, SimulationResult
 from cosim.tasks import Task
@@ -209,7 +209,7 @@ def run_cosimulation(
     cleanly: the result holds the rows computed so far, ``metadata["status"]`` says
     ``"failed"`` or ``"interrupted"`` and ``metadata["stop_reason"]`` why and when.
     Errors before the first step (a missing file, a wrong interface, a bad parameter)
-    raise :class:`cosim.fmu.FmuError` or :class:`OverrideError`.
+    raise :class:`cosim.fmi.instance.FmuError` or :class:`OverrideError`.
     """
     config.check()
     n = config.steps

@@ -19,7 +19,7 @@ from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Slave
 
-from cosim.fmu import FmuError
+from cosim.fmi.instance import FmuError
 from cosim.master import RunConfig, run_cosimulation
 from plant.rov import RovModel, RovParameters
 

@@ -6,7 +6,7 @@ import json
 import subprocess
 import sys
 
-from cosim.bench import DRIVERS
+from cosim.study.bench import DRIVERS
 
 
 def test_quick_benchmark_reports_every_driver(tmp_path):

@@ -6,9 +6,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cosim.fmu import FmuError, InterfaceError
+from cosim.fmi.instance import FmuError, InterfaceError
 from cosim.master import OverrideError, RunConfig, parse_overrides, run_cosimulation
-from cosim.metrics import compute_metrics
+from cosim.study.metrics import compute_metrics
 from cosim.plainloop import run_plain
 from cosim.tasks import Task
 

@@ -7,7 +7,7 @@ import json
 import subprocess
 import sys
 
-from cosim.compare import DOCS_BEGIN, DOCS_END
+from cosim.study.compare import DOCS_BEGIN, DOCS_END
 from cosim.regulators import REGULATORS
 from cosim.scenarios import SCENARIOS
 

@@ -10,7 +10,7 @@ import pytest
 from fmpy import read_model_description
 
 from cosim.build import SOURCE_HASH_ENTRY, SOURCES, build_fmu, fmu_is_current
-from cosim.validate import validate_fmu_file
+from cosim.fmi.validate import validate_fmu_file
 
 FMUS = ["Regulator", "PidRegulator", "InverseDynamics", "RovPlant", "Task"]
 

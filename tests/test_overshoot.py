@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from cosim.master import run_cosimulation
-from cosim.metrics import _segments, compute_metrics
+from cosim.study.metrics import _segments, compute_metrics
 from cosim.scenarios import SCENARIOS
 
 

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from cosim.master import run_cosimulation
-from cosim.metrics import compute_metrics
+from cosim.study.metrics import compute_metrics
 from cosim.regulators import REGULATORS
 from cosim.results import SimulationResult, json_safe
 from cosim.scenarios import SCENARIOS

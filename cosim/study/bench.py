@@ -29,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cosim.fmu import FmuInstance
+from cosim.fmi.instance import FmuInstance
 from cosim.master import RunConfig, run_cosimulation
 from cosim.plainloop import run_plain
 from cosim.results import SIGNALS
