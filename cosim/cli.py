@@ -52,8 +52,8 @@ def _validate(args: argparse.Namespace) -> int:
 
 
 def _bench(args: argparse.Namespace) -> int:
-    from cosim.study.bench import DRIVERS, run_benchmark
     from cosim.build import build_all
+    from cosim.study.bench import DRIVERS, run_benchmark
 
     build_all(FMU_DIR)
     drivers = tuple(args.drivers) if args.drivers else DRIVERS
@@ -137,10 +137,10 @@ def _built_fmus() -> None:
 def _run(args: argparse.Namespace) -> int:
     from cosim.fmi.instance import FmuError
     from cosim.master import OverrideError, parse_overrides, run_cosimulation
-    from cosim.study.metrics import compute_metrics
     from cosim.regulators import REGULATORS
     from cosim.results import json_safe
     from cosim.scenarios import SCENARIOS
+    from cosim.study.metrics import compute_metrics
 
     scenarios = tuple(SCENARIOS) if args.scenario == "all" else (args.scenario,)
     out = Path(args.out)
@@ -191,8 +191,8 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def _compare(args: argparse.Namespace) -> int:
-    from cosim.study.compare import run_comparison, update_docs
     from cosim.fmi.instance import FmuError
+    from cosim.study.compare import run_comparison, update_docs
 
     out = Path(args.out)
     _writable(out)

@@ -8,8 +8,8 @@ import pytest
 
 from cosim.fmi.instance import FmuError, InterfaceError
 from cosim.master import OverrideError, RunConfig, parse_overrides, run_cosimulation
-from cosim.study.metrics import compute_metrics
 from cosim.plainloop import run_plain
+from cosim.study.metrics import compute_metrics
 from cosim.tasks import Task
 
 

@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 from cosim.master import run_cosimulation
-from cosim.study.metrics import _segments, compute_metrics
 from cosim.scenarios import SCENARIOS
+from cosim.study.metrics import _segments, compute_metrics
 
 
 def _peak_past_task(result) -> float:

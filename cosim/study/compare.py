@@ -18,10 +18,10 @@ from pathlib import Path
 import numpy as np
 
 from cosim.master import run_cosimulation
-from cosim.study.metrics import compute_metrics
 from cosim.regulators import REGULATORS
 from cosim.results import SimulationResult, json_safe
 from cosim.scenarios import SCENARIOS
+from cosim.study.metrics import compute_metrics
 
 __all__ = ["ComparisonRow", "effort", "run_comparison", "update_docs"]
 
