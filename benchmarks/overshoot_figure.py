@@ -15,7 +15,7 @@ import matplotlib.pyplot as plt
 
 from cosim.plainloop import run_plain
 from cosim.scenarios import SCENARIOS
-from cosim.study.metrics import compute_metrics
+from cosim.metrics import compute_metrics
 
 OUT = Path(__file__).resolve().parent.parent / "docs" / "figures" / "overshoot.png"
 

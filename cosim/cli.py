@@ -1,7 +1,9 @@
 """Command line: ``python -m cosim {build,validate,bench,tune,run,compare} ...``.
 
-Bad input gives one line on stderr and exit code 2, never a traceback; a run that fails
-part-way keeps its CSV, says where and why it stopped, and exits with code 1.
+Exit codes: 0 done; 1 a run or check failed part-way (its files are kept and marked) or
+an I/O error; 2 bad input, found before anything is written (one line on stderr, never
+a traceback); 128 + N stopped by signal N (130 Ctrl-C, 143 SIGTERM, 129 SIGHUP), with
+the files of what was computed kept and marked ``"interrupted"``.
 """
 
 from __future__ import annotations
@@ -9,36 +11,63 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
+from contextlib import contextmanager
 from pathlib import Path
 
 __all__ = ["main"]
 
-ROOT = Path(__file__).resolve().parent.parent
-FMU_DIR = ROOT / "fmus"
+
+def _default_fmu_dir() -> Path:
+    return Path(os.environ.get("ROV_COSIM_FMUS", "fmus"))
 
 
 class CliError(Exception):
     """Bad input from the user: reported as one line, exit code 2."""
 
 
-def _build(args: argparse.Namespace) -> int:
-    from cosim.build import build_all
+class RunError(Exception):
+    """A failure after work started (I/O, a failed run): one line, exit code 1."""
 
-    for name, (path, rebuilt) in build_all(Path(args.out), force=args.force).items():
+
+def _build(args: argparse.Namespace) -> int:
+    from cosim.build import BuildError, build_all
+
+    try:
+        built = build_all(Path(args.out), force=args.force)
+    except (BuildError, OSError) as exc:
+        raise CliError(str(exc)) from None
+    for name, (path, rebuilt) in built.items():
         print(f"{name}: {path} ({'built' if rebuilt else 'up to date'})")
     return 0
 
 
+def _built_fmus(fmu_dir: Path) -> None:
+    from cosim.build import BuildError, build_all
+
+    try:
+        built = build_all(fmu_dir)
+    except (BuildError, OSError) as exc:
+        raise CliError(f"building the FMUs into {fmu_dir} failed: {exc}") from None
+    for path, rebuilt in built.values():
+        if rebuilt:
+            print(f"built {path}", file=sys.stderr)
+
+
 def _validate(args: argparse.Namespace) -> int:
-    from cosim.build import FMU_NAMES, build_all
+    from cosim.build import FMU_NAMES
     from cosim.fmi.validate import validate_fmu_file
 
     if args.fmus:
         paths = [Path(p) for p in args.fmus]
+        for p in paths:
+            if not p.is_file():
+                raise CliError(f"{p} is {'a directory' if p.is_dir() else 'missing'}, not an "
+                               "FMU file")
     else:
-        build_all(FMU_DIR)
-        paths = [FMU_DIR / f"{name}.fmu" for name in FMU_NAMES]
+        _built_fmus(args.fmu_dir)
+        paths = [args.fmu_dir / f"{name}.fmu" for name in FMU_NAMES]
     failed = 0
     for path in paths:
         report = validate_fmu_file(path)
@@ -51,20 +80,33 @@ def _validate(args: argparse.Namespace) -> int:
     return 1 if failed else 0
 
 
-def _bench(args: argparse.Namespace) -> int:
-    from cosim.build import build_all
-    from cosim.study.bench import DRIVERS, run_benchmark
+def _json_target(path: str | None) -> Path | None:
+    """``--json PATH`` checked up front: a file in an existing folder."""
+    if path is None:
+        return None
+    target = Path(path)
+    if target.is_dir():
+        raise CliError(f"--json {path}: is a directory; give a file name")
+    if not target.parent.is_dir():
+        raise CliError(f"--json {path}: folder {target.parent} does not exist")
+    return target
 
-    build_all(FMU_DIR)
+
+def _bench(args: argparse.Namespace) -> int:
+    from cosim.study.bench import DRIVERS, DriverError, run_benchmark
+
     drivers = tuple(args.drivers) if args.drivers else DRIVERS
     unknown = set(drivers) - set(DRIVERS)
     if unknown:
         raise CliError(f"unknown driver(s) {sorted(unknown)}: valid are {', '.join(DRIVERS)}")
-    result = run_benchmark(FMU_DIR / "Regulator.fmu", FMU_DIR / "RovPlant.fmu",
-                           steps=args.steps, repeats=args.repeats, drivers=drivers,
-                           report=lambda line: print(line, file=sys.stderr))
-    if args.json:
-        Path(args.json).write_text(json.dumps(result, indent=2) + "\n")
+    target = _json_target(args.json)
+    _built_fmus(args.fmu_dir)
+    try:
+        result = run_benchmark(args.fmu_dir / "Regulator.fmu", args.fmu_dir / "RovPlant.fmu",
+                               steps=args.steps, repeats=args.repeats, drivers=drivers,
+                               report=lambda line: print(line, file=sys.stderr))
+    except DriverError as exc:
+        raise CliError(str(exc)) from None
     print(f"step experiment, {result['steps']} steps of 1 ms, median of {result['repeats']}:")
     for name, us in result["us_per_step_median"].items():
         print(f"  {name:<13} {us:8.2f} us/step")
@@ -74,30 +116,47 @@ def _bench(args: argparse.Namespace) -> int:
         print(f"  master real-time factor {result['real_time_factor_master']:.1f}, "
               f"100 s run {result['wall_100s_master_s']:.2f} s wall")
     print(f"  peak RSS {result['peak_rss_mb']:.0f} MB")
+    if target is not None:
+        try:
+            target.write_text(json.dumps(result, indent=2) + "\n")
+        except OSError as exc:
+            raise RunError(f"writing {target} failed: {exc.strerror or exc} (the results "
+                            "are printed above)") from None
     return 0
 
 
 def _tune(args: argparse.Namespace) -> int:
+    from paramspec import ParameterError
     from regulator.tuning import InfeasibleTuningError, tune, tune_from_map
 
     criteria = dict(T_r=args.Tr, c=args.c, n=args.n, T_delta=args.dt, zeta=args.zeta, k=args.k)
+    if args.set and not args.plant:
+        raise CliError("--set is used only with --plant (plant.NAME=VALUE)")
     try:
         if args.plant:
-            from cosim.master import parse_overrides
+            from cosim.config import OverrideError, parse_overrides
             from plant.rov import RovModel, RovParameters
 
-            overrides = parse_overrides(args.set)["plant"]
             try:
-                params = RovParameters(**{k: float(v) for k, v in overrides.items()})
-            except TypeError as exc:
-                raise CliError(f"--set plant.*: {exc}") from None
-            model = RovModel(params)
+                overrides = parse_overrides(args.set, fmus=("plant",))["plant"]
+            except OverrideError as exc:
+                raise CliError(str(exc)) from None
+            valid = RovParameters.__dataclass_fields__
+            for name in overrides:
+                if name not in valid:
+                    raise CliError(f"plant has no parameter {name!r}; valid names: "
+                                   f"{', '.join(sorted(valid))}")
+            try:
+                values = {k: float(v) for k, v in overrides.items()}
+            except ValueError:
+                raise CliError(f"--set plant.*: not a number in {overrides}") from None
+            model = RovModel(RovParameters(**values))
             result = tune_from_map(model.dydu, **criteria)
         elif args.alpha2 is not None:
             result = tune(tuple(args.alpha2), **criteria)
         else:
             raise CliError("tune needs --alpha2 MIN MAX or --plant")
-    except (InfeasibleTuningError, ValueError) as exc:
+    except (InfeasibleTuningError, ParameterError, ValueError, ArithmeticError) as exc:
         raise CliError(str(exc)) from None
     if args.json:
         print(json.dumps(result.as_dict(), indent=2))
@@ -112,106 +171,184 @@ def _tune(args: argparse.Namespace) -> int:
     return 0
 
 
-def _writable(out: Path) -> None:
+def _regulator_choice(args: argparse.Namespace):
+    """(name, FMU path, parameters) of the regulator that will run.
+
+    ``--regulator`` alone runs that FMU under its own model name; with ``--controller``
+    the FMU must be the one that controller names, so the record says what ran.
+    """
+    from cosim.fmi.instance import FmuError, describe
+    from cosim.regulators import REGULATORS
+
+    if args.regulator is None:
+        choice = REGULATORS[args.controller or "lfm"]
+        return choice.name, args.fmu_dir / f"{choice.fmu}.fmu", choice.parameters
+    path = Path(args.regulator)
     try:
-        out.mkdir(parents=True, exist_ok=True)
-        probe = out / ".write_test"
-        probe.write_text("")
-        probe.unlink()
-    except OSError as exc:
-        raise CliError(f"output folder {out} is not writable: {exc.strerror or exc}") from None
-
-
-def _built_fmus() -> None:
-    from cosim.build import BuildError, build_all
-
-    try:
-        built = build_all(FMU_DIR)
-    except BuildError as exc:
+        ident = describe(path).coSimulation.modelIdentifier
+    except FmuError as exc:
         raise CliError(str(exc)) from None
-    for path, rebuilt in built.values():
-        if rebuilt:
-            print(f"built {path}")
+    if args.controller is None:
+        return ident, path, {}
+    choice = REGULATORS[args.controller]
+    if ident != choice.fmu:
+        raise CliError(f"--controller {choice.name} runs {choice.fmu} FMUs, but --regulator "
+                       f"{path} is a {ident} FMU; leave out --controller to run it under its "
+                       "own name")
+    return choice.name, path, choice.parameters
+
+
+@contextmanager
+def _held(path: Path):
+    """The output folder ``path``, held for this run; a folder that cannot be held (busy,
+    not writable) is a :class:`CliError`, raised before anything is written."""
+    from cosim.outputs import FolderBusyError, OutputFolder
+
+    folder = OutputFolder(path)
+    try:
+        folder.__enter__()
+    except FolderBusyError as exc:
+        raise CliError(str(exc)) from None
+    except OSError as exc:
+        raise CliError(f"output folder {path} is not writable: {exc.strerror or exc}") from None
+    try:
+        yield folder
+    finally:
+        folder.__exit__(None, None, None)
+
+
+def _check_fmu_arg(path: str | None, what: str) -> None:
+    if path is not None and Path(path).is_dir():
+        raise CliError(f"--{what} {path} is a directory, not an FMU file")
 
 
 def _run(args: argparse.Namespace) -> int:
+    from cosim import stopping
+    from cosim.config import ConfigError, parse_overrides
     from cosim.fmi.instance import FmuError
-    from cosim.master import OverrideError, parse_overrides, run_cosimulation
-    from cosim.regulators import REGULATORS
-    from cosim.results import json_safe
+    from cosim.master import check_run
     from cosim.scenarios import SCENARIOS
-    from cosim.study.metrics import compute_metrics
 
     scenarios = tuple(SCENARIOS) if args.scenario == "all" else (args.scenario,)
-    out = Path(args.out)
-    _writable(out)
+    _check_fmu_arg(args.regulator, "regulator")
+    _check_fmu_arg(args.plant, "plant")
     try:
         overrides = parse_overrides(args.set)
-    except OverrideError as exc:
+    except ConfigError as exc:
         raise CliError(str(exc)) from None
-    choice = REGULATORS[args.controller]
     if args.regulator is None or args.plant is None:
-        _built_fmus()
-    reg_path = Path(args.regulator) if args.regulator else FMU_DIR / f"{choice.fmu}.fmu"
-    plant_path = Path(args.plant) if args.plant else FMU_DIR / "RovPlant.fmu"
-
-    rows, failed = [], None
-    for name in scenarios:
-        sc = SCENARIOS[name]
-        config = sc.config(choice.parameters | overrides["regulator"], overrides["plant"],
-                           duration=args.duration, dt=args.dt, coupling=args.coupling,
-                           output_interval=args.output_interval)
+        _built_fmus(args.fmu_dir)
+    name, reg_path, reg_params = _regulator_choice(args)
+    plant_path = Path(args.plant) if args.plant else args.fmu_dir / "RovPlant.fmu"
+    configs = {}
+    for sc_name in scenarios:
+        configs[sc_name] = SCENARIOS[sc_name].config(
+            reg_params | overrides["regulator"], overrides["plant"], duration=args.duration,
+            dt=args.dt, coupling=args.coupling, output_interval=args.output_interval)
         try:
-            config.check()
-            result = run_cosimulation(reg_path, plant_path, config, csv_path=out / f"{name}.csv")
-        except (FmuError, OverrideError, ValueError, OSError) as exc:
+            check_run(reg_path, plant_path, configs[sc_name])
+        except (ConfigError, FmuError) as exc:
             raise CliError(str(exc)) from None
-        metrics = compute_metrics(result)
-        report = {"scenario": name, "description": sc.description, "controller": choice.name,
-                  **metrics.as_dict(), "run": result.metadata}
-        (out / f"{name}.json").write_text(json.dumps(json_safe(report), indent=2,
-                                                     default=str) + "\n")
+    out = Path(args.out) / name
+    rows, failed, code = [], None, 0
+    try:
+        with _held(out) as folder:
+            _run_scenarios(args, folder, name, reg_path, plant_path, scenarios, configs, rows)
+    except OSError as exc:
+        raise RunError(f"writing into {out} failed: {exc.strerror or exc}") from None
+    _print_table(rows)
+    print(f"results in {out}/")
+    failed = next(((r[0], r[2]) for r in rows if r[2]["status"] != "completed"), None)
+    if failed:
+        sc_name, meta = failed
+        print(f"error: scenario {sc_name} stopped at t = {meta['t_end_s']:.6g} s: "
+              f"{meta['stop_reason']} (the files keep what was computed, status "
+              f"{meta['status']!r})", file=sys.stderr)
+        code = 1
+    signum = stopping.received()
+    if signum is not None:
+        return 128 + signum
+    return code
+
+
+def _run_scenarios(args, folder, name, reg_path, plant_path, scenarios, configs, rows) -> None:
+    """Run each scenario into ``folder``; stop after the first that does not complete."""
+    from cosim import stopping
+    from cosim.config import ConfigError
+    from cosim.fmi.instance import FmuError
+    from cosim.master import run_cosimulation
+    from cosim.results import json_safe
+    from cosim.scenarios import SCENARIOS
+
+    for sc_name in scenarios:
+        sc, config = SCENARIOS[sc_name], configs[sc_name]
+        if stopping.received() is not None:
+            return
+        print(f"{sc_name}: running {config.duration:g} s ({config.steps} steps) with {name}",
+              file=sys.stderr)
+        try:
+            result = run_cosimulation(reg_path, plant_path, config,
+                                      csv_path=folder.stage(f"{sc_name}.csv"),
+                                      keep_rows=0 if args.no_plot else 20_000)
+        except (ConfigError, FmuError) as exc:
+            raise CliError(str(exc)) from None
+        report = {"scenario": sc_name, "description": sc.description, "controller": name,
+                  **result.metrics.as_dict(), "run": result.metadata}
+        folder.stage(f"{sc_name}.json").write_text(
+            json.dumps(json_safe(report), indent=2, default=str) + "\n")
         if not args.no_plot and result.n > 1:
             from cosim.study.plots import plot_run
 
-            title = (f"{name}: {sc.description}\n{choice.label} regulator "
+            title = (f"{sc_name}: {sc.description}\n{name} regulator "
                      f"({config.coupling}, T_delta = {config.dt * 1e3:g} ms)")
-            plot_run(result, out / f"{name}.png", title)
-        rows.append((name, metrics))
+            plot_run(result, folder.stage(f"{sc_name}.png"), title)
+        folder.commit(sc_name)
+        rows.append((sc_name, result.metrics, result.metadata))
         if not result.completed:
-            failed = (name, result.metadata["stop_reason"], result.metadata["t_end_s"])
-            break
-    _print_table(rows)
-    print(f"results in {out}/")
-    if failed:
-        print(f"error: scenario {failed[0]} stopped at t = {failed[2]:.6g} s: {failed[1]} "
-              f"(the CSV keeps the samples computed so far)", file=sys.stderr)
-        return 1
-    return 0
+            return
 
 
 def _compare(args: argparse.Namespace) -> int:
+    from cosim import stopping
+    from cosim.config import ConfigError
     from cosim.fmi.instance import FmuError
-    from cosim.study.compare import run_comparison, update_docs
+    from cosim.study.compare import check_comparison, run_comparison, update_docs
 
+    if args.docs is not None:
+        docs = Path(args.docs)
+        if docs.is_dir() or not docs.parent.is_dir():
+            raise CliError(f"--docs {args.docs}: not a file in an existing folder")
     out = Path(args.out)
-    _writable(out)
-    _built_fmus()
+    _built_fmus(args.fmu_dir)
     scenarios = args.scenario or list(_scenario_names())
     regulators = args.controller or list(_controller_names())
     try:
-        rows = run_comparison(FMU_DIR, out, scenarios=scenarios, regulators=regulators,
-                              duration=args.duration, dt=args.dt, plots=not args.no_plot,
-                              report=lambda line: print(line, file=sys.stderr))
-    except (FmuError, ValueError, OSError) as exc:
+        check_comparison(args.fmu_dir, scenarios=scenarios, regulators=regulators,
+                         duration=args.duration, dt=args.dt)
+    except (ConfigError, FmuError) as exc:
         raise CliError(str(exc)) from None
+    try:
+        with _held(out) as folder:
+            rows = run_comparison(args.fmu_dir, folder, scenarios=scenarios,
+                                  regulators=regulators, duration=args.duration, dt=args.dt,
+                                  plots=not args.no_plot,
+                                  report=lambda line: print(line, file=sys.stderr))
+    except (ConfigError, FmuError) as exc:
+        raise CliError(str(exc)) from None
+    except OSError as exc:
+        raise RunError(f"writing into {out} failed: {exc.strerror or exc}") from None
     print((out / "table.md").read_text(), end="")
     if args.docs:
         note = (f"Measured by `python -m cosim compare` ({args.duration:g} s per run at "
                 f"T_delta = {args.dt * 1e3:g} ms; figures in `results/compare/`).")
-        update_docs(Path(args.docs), rows, note)
+        try:
+            update_docs(Path(args.docs), rows, note)
+        except OSError as exc:
+            raise RunError(f"writing {args.docs} failed: {exc.strerror or exc}") from None
         print(f"table written into {args.docs}")
     print(f"results in {out}/")
+    if stopping.received() is not None:
+        return 128 + stopping.received()
     return 1 if any(r.status != "completed" for r in rows) else 0
 
 
@@ -234,11 +371,16 @@ def _controller_names() -> tuple[str, ...]:
 def _print_table(rows) -> None:
     cols = ("overshoot_m", "settling_time_s", "rms_error_m", "max_abs_error_m",
             "saturation_fraction", "steps", "wall_time_s")
+
+    def cell(c, v):
+        if v is None:
+            return f"{'never' if c == 'settling_time_s' else 'n/a':>20}"
+        return f"{v:>20d}" if isinstance(v, int) else f"{v:>20.4g}"
+
     print(f"{'scenario':<10}" + "".join(f"{c:>20}" for c in cols))
-    for name, m in rows:
+    for name, m, *_ in rows:
         d = m.as_dict()
-        cells = "".join(f"{d[c]:>20d}" if isinstance(d[c], int) else f"{d[c]:>20.4g}" for c in cols)
-        print(f"{name:<10}{cells}")
+        print(f"{name:<10}" + "".join(cell(c, d[c]) for c in cols))
 
 
 def _finite(text: str) -> float:
@@ -258,6 +400,16 @@ def _positive(text: str) -> float:
     return value
 
 
+def _count(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{text!r} must be >= 1")
+    return value
+
+
 class _Parser(argparse.ArgumentParser):
     """Usage errors as one line on stderr, exit code 2."""
 
@@ -265,43 +417,58 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"error: {self.prog}: {message} (see --help)\n")
 
 
+def _fmu_dir_option(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--fmu-dir", type=Path, default=_default_fmu_dir(),
+                   help="folder of the project's FMUs, built there when missing or stale "
+                        "(default: $ROV_COSIM_FMUS or ./fmus; now %(default)s)")
+
+
 def make_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``python -m cosim``."""
+    fmt = argparse.ArgumentDefaultsHelpFormatter
     parser = _Parser(
         prog="python -m cosim",
         description="Depth control of a tethered ROV: LFM regulator and ROV plant as FMI 2.0 "
-                    "co-simulation FMUs.",
+                    "co-simulation FMUs. Exit codes: 0 done, 1 a run failed part-way or an I/O "
+                    "error, 2 bad input, 128+N stopped by signal N.",
     )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND",
                                 parser_class=_Parser)
 
     p = sub.add_parser("build", help="build the FMUs and the SSP file into fmus/",
+                       formatter_class=fmt,
                        description="Build Regulator.fmu, RovPlant.fmu, Task.fmu (those missing or "
                                    "stale against their sources) and RovDepthControl.ssp.")
-    p.add_argument("--out", default=str(FMU_DIR), help="destination folder (default: %(default)s)")
+    p.add_argument("--out", default=str(_default_fmu_dir()), help="destination folder")
     p.add_argument("--force", action="store_true", help="rebuild even if up to date")
     p.set_defaults(func=_build)
 
     p = sub.add_parser("validate", help="check FMUs: FMI 2.0 schema, fmpy validation, a short run",
+                       formatter_class=fmt,
                        description="Check FMUs (default: the project's, built if needed) against "
                                    "the FMI 2.0 schema and fmpy's validation, and simulate each for "
                                    "50 ms with fmpy's simulate_fmu. Exit code 1 if any fails.")
     p.add_argument("fmus", nargs="*", metavar="FMU", help="FMU files to check")
+    _fmu_dir_option(p)
     p.set_defaults(func=_validate)
 
     p = sub.add_parser("bench", help="speed benchmark against the FMI floor and other masters",
+                       formatter_class=fmt,
                        description="Time the step experiment through the plain models, raw FMI "
                                    "calls, our master, ecospy and libcosimpy, interleaved.")
-    p.add_argument("--steps", type=int, default=100_000, help="steps of 1 ms (default 100000)")
-    p.add_argument("--repeats", type=int, default=3, help="repetitions (median reported)")
+    p.add_argument("--steps", type=_count, default=100_000, help="steps of 1 ms")
+    p.add_argument("--repeats", type=_count, default=3, help="repetitions (median reported)")
     p.add_argument("--drivers", nargs="*", metavar="NAME", help="subset of the drivers")
     p.add_argument("--json", metavar="PATH", help="also write the report as JSON")
+    _fmu_dir_option(p)
     p.set_defaults(func=_bench)
 
     p = sub.add_parser("tune", help="criteria (13), (14): k range, k, h, sigma",
+                       formatter_class=fmt,
                        description="Choose the law's gains from an alpha_2 range or from the "
                                    "plant model's own d y''/d u.")
     src = p.add_mutually_exclusive_group()
-    src.add_argument("--alpha2", nargs=2, type=_finite, metavar=("MIN", "MAX"),
+    src.add_argument("--alpha2", nargs=2, type=_positive, metavar=("MIN", "MAX"),
                      help="range of alpha_2 = (d y''/d u)^-1 over the domain (s^2/m)")
     src.add_argument("--plant", action="store_true",
                      help="sample the plant model's d y''/d u over u in [-1,-0.1] U [0.1,1], "
@@ -318,31 +485,38 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.set_defaults(func=_tune)
 
-    p = sub.add_parser("run", help="run the experiments through the FMUs",
+    p = sub.add_parser("run", help="run the experiments through the FMUs", formatter_class=fmt,
                        description="Co-simulate regulator and plant FMUs with fmpy at T_delta; "
-                                   "write CSV, PNG and JSON metrics per scenario. Scenarios: "
+                                   "write CSV, PNG and JSON metrics per scenario into "
+                                   "OUT/CONTROLLER/. Scenarios: "
                                    + "; ".join(f"{k}: {v.description}" for k, v in
                                                _scenarios().items()))
     p.add_argument("--scenario", choices=(*_scenario_names(), "all"), default="all",
-                   help="scenario to run (default: all)")
-    p.add_argument("--controller", choices=_controller_names(), default="lfm",
+                   help="scenario to run")
+    p.add_argument("--controller", choices=_controller_names(), default=None,
                    help="regulator: lfm (the paper's law), lfm-exit (with exit prediction), "
-                        "pid, inverse (default: %(default)s)")
-    p.add_argument("--duration", type=_positive, default=100.0, help="simulated time (s)")
-    p.add_argument("--dt", type=_positive, default=0.001, help="communication step (s)")
+                        "pid, inverse (default: lfm, or the --regulator FMU's own name)")
+    p.add_argument("--duration", type=_positive, default=100.0,
+                   help="simulated time (s), a multiple of --dt")
+    p.add_argument("--dt", type=_positive, default=0.001,
+                   help="communication step (s), a multiple of the regulator's T_delta")
     p.add_argument("--output-interval", type=_positive, default=None, metavar="S",
-                   help="keep and write one sample every S seconds, a multiple of --dt "
-                        "(default: every step); long runs stay small in memory and on disk")
+                   help="keep and write one sample every S seconds, a multiple of --dt and at "
+                        "most --duration (default: every step); metrics still use every step")
     p.add_argument("--set", action="append", default=[], metavar="FMU.NAME=VALUE",
                    help="parameter override, e.g. regulator.k=30 or plant.m_payload=40")
-    p.add_argument("--out", default="results", help="output folder (default: %(default)s)")
+    p.add_argument("--out", default="results", help="output folder")
     p.add_argument("--no-plot", action="store_true", help="skip the PNG figures")
-    p.add_argument("--coupling", choices=("gauss-seidel", "jacobi"), default="gauss-seidel")
-    p.add_argument("--regulator", metavar="PATH", help="regulator FMU (default: fmus/Regulator.fmu)")
-    p.add_argument("--plant", metavar="PATH", help="plant FMU (default: fmus/RovPlant.fmu)")
+    p.add_argument("--coupling", choices=_couplings(), default="gauss-seidel",
+                   help="data exchange order")
+    p.add_argument("--regulator", metavar="PATH",
+                   help="regulator FMU (default: the --controller's FMU in --fmu-dir)")
+    p.add_argument("--plant", metavar="PATH", help="plant FMU (default: RovPlant.fmu in --fmu-dir)")
+    _fmu_dir_option(p)
     p.set_defaults(func=_run)
 
     p = sub.add_parser("compare", help="every regulator on every scenario: table and figures",
+                       formatter_class=fmt,
                        description="Run each regulator FMU on each scenario; write table.csv, "
                                    "table.md, compare.json and one figure per scenario.")
     p.add_argument("--scenario", action="append", choices=_scenario_names(),
@@ -351,23 +525,50 @@ def make_parser() -> argparse.ArgumentParser:
                    help="regulator (repeatable; default: all)")
     p.add_argument("--duration", type=_positive, default=100.0, help="simulated time (s)")
     p.add_argument("--dt", type=_positive, default=0.001, help="communication step (s)")
-    p.add_argument("--out", default="results/compare", help="output folder (default: %(default)s)")
+    p.add_argument("--out", default="results/compare", help="output folder")
     p.add_argument("--docs", metavar="PATH",
                    help="also write the table into the marked section of PATH "
                         "(e.g. docs/results.md)")
     p.add_argument("--no-plot", action="store_true", help="skip the figures")
+    _fmu_dir_option(p)
     p.set_defaults(func=_compare)
     return parser
 
 
+def _couplings() -> tuple[str, ...]:
+    from cosim.config import COUPLINGS
+
+    return COUPLINGS
+
+
 def main(argv: list[str] | None = None) -> int:
+    """Entry point of ``python -m cosim``; returns the exit code."""
+    from cosim import stopping
+
     parser = make_parser()
     args = parser.parse_args(argv)
+    stopping.install()
     try:
         return args.func(args)
     except CliError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    except RunError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
+    except stopping.Interrupted as exc:
+        print(f"error: {exc}; nothing more was run", file=sys.stderr)
+        return exc.exit_code
     except KeyboardInterrupt:
-        print("error: interrupted", file=sys.stderr)
+        print("error: interrupted by SIGINT; nothing more was run", file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        # The reader of our output went away: say so once, on the stream that remains.
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        print("error: standard output was closed (broken pipe)", file=sys.stderr)
+        return 1
+    except OSError as exc:
+        print(f"error: {exc.strerror or exc}"
+              + (f": {exc.filename}" if getattr(exc, "filename", None) else ""), file=sys.stderr)
+        return 1

@@ -17,31 +17,24 @@ from __future__ import annotations
 
 import ctypes
 import math
-import signal
 import sys
-import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from fmpy.fmi2 import fmi2Warning
+from fmpy.model_description import ModelDescription
 
-from cosim.fmi.instance import FmuInstance, InterfaceError, Port
+from cosim import stopping
+from cosim.config import ConfigError, OverrideError, RunConfig, is_multiple
+from cosim.fmi.instance import FmuInstance, InterfaceError, Port, check_ports, describe
+from cosim.metrics import MetricsAccumulator
 from cosim.noise import MeasurementNoise
 from cosim.results import SIGNALS, CsvStream, SimulationResult
-from cosim.tasks import Task
 
-__all__ = [
-    "COUPLINGS",
-    "PLANT_PORTS",
-    "REGULATOR_PORTS",
-    "OverrideError",
-    "RunConfig",
-    "run_cosimulation",
-]
-
-COUPLINGS = ("gauss-seidel", "jacobi")
+__all__ = ["PLANT_PORTS", "REGULATOR_PORTS", "RunPlan", "check_run", "run_cosimulation"]
 
 REGULATOR_PORTS = [
     Port("y_g", "Real", "input"), Port("y", "Real", "input"), Port("u", "Real", "output"),
@@ -61,97 +54,38 @@ PLANT_PORTS = [
 _BLOCK = 10_000  # rows per CSV flush
 
 
-class OverrideError(ValueError):
-    """A ``--set`` names an unknown FMU or parameter, or gives a malformed value."""
-
-
 @dataclass(frozen=True)
-class RunConfig:
-    """What to run.
+class RunPlan:
+    """A run's inputs, checked against both FMUs' model descriptions.
 
     Attributes
     ----------
-    task : Task
-        Task signal fed to the regulator's ``y_g``.
-    duration : float
-        Simulated time (s).
-    dt : float
-        Communication step, T_delta (s).
-    t0 : float
-        Start time (s).
-    coupling : {"gauss-seidel", "jacobi"}
-        Order of the data exchange.
+    regulator_md, plant_md : fmpy.model_description.ModelDescription
+        The FMUs' model descriptions.
+    regulator_optional, plant_optional : list of str
+        Optional ports each FMU has.
     regulator_parameters, plant_parameters : dict
-        Parameter values set in the FMUs before initialization ends.
-    output_interval : float, optional
-        Keep one sample every ``output_interval`` seconds (a whole multiple of ``dt``);
-        default every step. The FMUs are still stepped at ``dt``.
-    noise_std : float
-        Standard deviation of white noise added to the regulator's measurement of ``y``
-        (m); 0 for none. The plant's true ``y`` is recorded as ``y``, the measurement as
-        ``y_m``.
-    noise_seed : int
-        Seed of the noise generator.
+        Override values converted to each parameter's FMI type.
     """
 
-    task: Task = field(default_factory=Task)
-    duration: float = 100.0
-    dt: float = 0.001
-    t0: float = 0.0
-    coupling: str = "gauss-seidel"
-    regulator_parameters: dict = field(default_factory=dict)
-    plant_parameters: dict = field(default_factory=dict)
-    output_interval: float | None = None
-    noise_std: float = 0.0
-    noise_seed: int = 0
-
-    @property
-    def steps(self) -> int:
-        """Number of communication steps, round(duration / dt)."""
-        return round(self.duration / self.dt)
-
-    @property
-    def decimation(self) -> int:
-        """Steps per kept sample."""
-        if self.output_interval is None:
-            return 1
-        return max(1, round(self.output_interval / self.dt))
-
-    def check(self) -> None:
-        if not (math.isfinite(self.duration) and self.duration > 0):
-            raise ValueError(f"duration = {self.duration!r} s is invalid: valid is (0, inf)")
-        if not (math.isfinite(self.dt) and self.dt > 0):
-            raise ValueError(f"dt = {self.dt!r} s is invalid: valid is (0, inf)")
-        if self.steps < 1:
-            raise ValueError(f"duration {self.duration} s is shorter than one step dt = {self.dt} s")
-        if self.coupling not in COUPLINGS:
-            raise ValueError(f"coupling {self.coupling!r} is invalid: valid are {', '.join(COUPLINGS)}")
-        if not (math.isfinite(self.noise_std) and self.noise_std >= 0.0):
-            raise ValueError(f"noise_std = {self.noise_std!r} m is invalid: valid is [0, inf)")
-        if self.output_interval is not None:
-            m = round(self.output_interval / self.dt)
-            if m < 1 or abs(m * self.dt - self.output_interval) > 1e-9 * self.output_interval:
-                raise ValueError(f"output interval {self.output_interval!r} s is invalid: valid "
-                                 f"are whole multiples of dt = {self.dt!r} s")
+    regulator_md: ModelDescription
+    plant_md: ModelDescription
+    regulator_optional: list[str]
+    plant_optional: list[str]
+    regulator_parameters: dict[str, float | bool | int | str]
+    plant_parameters: dict[str, float | bool | int | str]
 
 
-def parse_overrides(items: list[str]) -> dict[str, dict[str, str]]:
-    """``["regulator.k=30", "plant.m_payload=40"]`` -> ``{"regulator": {"k": "30"}, ...}``."""
-    out: dict[str, dict[str, str]] = {"regulator": {}, "plant": {}}
-    for item in items:
-        target, sep, value = item.partition("=")
-        fmu, dot, name = target.strip().partition(".")
-        if not sep or not dot or not name:
-            raise OverrideError(f"--set {item!r} is malformed: expected FMU.NAME=VALUE, "
-                                "e.g. regulator.k=30")
-        if fmu not in out:
-            raise OverrideError(f"--set {item!r}: unknown FMU {fmu!r}: valid are regulator, plant")
-        out[fmu][name] = value.strip()
-    return out
+def _bounds_text(var) -> str:
+    lo = "-inf" if var.min is None else f"{float(var.min):g}"
+    hi = "inf" if var.max is None else f"{float(var.max):g}"
+    return f"[{lo}, {hi}]"
 
 
-def _coerce(fmu: FmuInstance, role: str, values: dict[str, object]) -> dict[str, object]:
-    params = fmu.parameters()
+def _coerce(variables: dict, role: str, values: dict[str, object]) -> dict[str, object]:
+    """``values`` converted to the FMI type of each parameter and checked against its
+    declared ``min``/``max``; the FMU checks the rest when initialization ends."""
+    params = {n: v for n, v in variables.items() if v.causality == "parameter"}
     out = {}
     for name, raw in values.items():
         var = params.get(name)
@@ -175,8 +109,48 @@ def _coerce(fmu: FmuInstance, role: str, values: dict[str, object]) -> dict[str,
         except ValueError:
             raise OverrideError(
                 f"{role}.{name} = {raw!r} is not a valid {var.type} value") from None
+        if var.type in ("Real", "Integer") and (
+                (var.min is not None and value < float(var.min))
+                or (var.max is not None and value > float(var.max))):
+            unit = f" {var.unit}" if getattr(var, "unit", None) not in (None, "1") else ""
+            raise OverrideError(f"{role}.{name} = {value!r}{unit} is invalid: valid is "
+                                f"{_bounds_text(var)}")
         out[name] = value
     return out
+
+
+def check_run(regulator_fmu: Path, plant_fmu: Path, config: RunConfig) -> RunPlan:
+    """Check everything about a run that can be checked before it starts.
+
+    The configuration's own ranges, both FMU files (without extracting them), the
+    variables the master wires, every override's name, type and declared range, and the
+    communication step against the regulator's ``T_delta``.
+
+    Raises
+    ------
+    ConfigError
+        A configuration value or an override is invalid (:class:`OverrideError`).
+    cosim.fmi.instance.FmuError
+        A file is not a usable FMU, or lacks a variable (:class:`InterfaceError`).
+    """
+    config.validate()
+    reg_md, pl_md = describe(regulator_fmu), describe(plant_fmu)
+    reg_vars = {v.name: v for v in reg_md.modelVariables}
+    pl_vars = {v.name: v for v in pl_md.modelVariables}
+    reg_opt = check_ports(reg_vars, REGULATOR_PORTS, f"{regulator_fmu} (regulator)")
+    pl_opt = check_ports(pl_vars, PLANT_PORTS, f"{plant_fmu} (plant)")
+    if "v" in reg_opt and "v" not in pl_opt:
+        raise InterfaceError(f"{regulator_fmu} needs the speed v, which {plant_fmu} "
+                             "does not output")
+    reg_par = _coerce(reg_vars, "regulator", config.regulator_parameters)
+    pl_par = _coerce(pl_vars, "plant", config.plant_parameters)
+    t_delta = reg_par.get("T_delta", reg_vars["T_delta"].start if "T_delta" in reg_vars else None)
+    if t_delta is not None:
+        t_delta = float(t_delta)
+        if t_delta > 0 and math.isfinite(t_delta) and not is_multiple(config.dt, t_delta):
+            raise ConfigError(f"dt = {config.dt!r} s is invalid: valid are whole multiples of "
+                              f"the regulator's T_delta = {t_delta:g} s")
+    return RunPlan(reg_md, pl_md, reg_opt, pl_opt, reg_par, pl_par)
 
 
 def _progress(total: int) -> Callable[[int], None] | None:
@@ -195,6 +169,45 @@ def _progress(total: int) -> Callable[[int], None] | None:
     return report
 
 
+class _Recorder:
+    """Where the loop's blocks go: the CSV stream, the online metrics, and the rows kept
+    in memory (all, at most about ``keep_rows`` evenly spaced, or none)."""
+
+    def __init__(self, config: RunConfig, stream: CsvStream | None, keep_rows: int | None,
+                 has_sat: bool) -> None:
+        n, m = config.steps, config.decimation
+        total = n // m + 1 + (1 if n % m else 0)
+        self.stride = 1 if keep_rows is None else (
+            0 if keep_rows <= 0 else max(1, math.ceil(total / keep_rows)))
+        self.total, self.stream, self.has_sat = total, stream, has_sat
+        self.kept: list[np.ndarray] = []
+        self.rows = 0  # rows flushed so far
+        self.steps = 0  # steps given to the metrics so far
+        self.metrics = MetricsAccumulator(piecewise_constant=config.task.kind == "step")
+        self.t0, self.dt = config.t0, config.dt
+
+    def flush(self, rows: np.ndarray, y_g: np.ndarray, y: np.ndarray, sat: np.ndarray) -> None:
+        """Rows recorded since the last flush, and every step's ``y_g``, ``y``, flag."""
+        k = np.arange(self.steps, self.steps + len(y_g))
+        self.metrics.update(self.t0 + k * self.dt, y_g, y, sat if self.has_sat else None)
+        self.steps += len(y_g)
+        if len(rows) and self.stride:
+            if self.stride == 1:
+                self.kept.append(rows.copy())
+            else:
+                idx = np.arange(self.rows, self.rows + len(rows))
+                pick = (idx % self.stride == 0) | (idx == self.total - 1)
+                self.kept.append(rows[pick])
+        self.rows += len(rows)
+        if self.stream is not None:
+            self.stream.write(rows)
+
+    def data(self) -> np.ndarray:
+        if not self.kept:
+            return np.empty((0, len(SIGNALS)))
+        return np.concatenate(self.kept)
+
+
 def run_cosimulation(
     regulator_fmu: Path,
     plant_fmu: Path,
@@ -202,18 +215,40 @@ def run_cosimulation(
     *,
     csv_path: Path | None = None,
     progress: bool = True,
+    keep_rows: int | None = None,
 ) -> SimulationResult:
     """Run the closed loop and return what was computed.
 
-    A failure part-way (an FMU error status, a tether overload, Ctrl-C) ends the run
-    cleanly: the result holds the rows computed so far, ``metadata["status"]`` says
-    ``"failed"`` or ``"interrupted"`` and ``metadata["stop_reason"]`` why and when.
-    Errors before the first step (a missing file, a wrong interface, a bad parameter)
-    raise :class:`cosim.fmi.instance.FmuError` or :class:`OverrideError`.
+    Parameters
+    ----------
+    regulator_fmu, plant_fmu : Path
+        The two FMUs.
+    config : RunConfig
+        What to run.
+    csv_path : Path, optional
+        Stream the recorded rows to this CSV file as the run goes.
+    progress : bool
+        Show the progress on a terminal.
+    keep_rows : int, optional
+        Rows kept in memory in ``result.data``: all recorded rows (default), at most
+        about this many evenly spaced ones (for figures of long runs), or none (0). The
+        metrics see every step in any case.
+
+    Returns
+    -------
+    SimulationResult
+        A failure part-way (an FMU error status, a diverged plant, a tether overload, a
+        stop signal, a failed write) ends the run cleanly: the result holds the rows
+        computed so far, ``metadata["status"]`` is ``"failed"`` or ``"interrupted"`` and
+        ``metadata["stop_reason"]`` says why and when.
+
+    Raises
+    ------
+    ConfigError, cosim.fmi.instance.FmuError
+        Errors before the first step (see :func:`check_run`; a parameter the FMU refuses
+        when initialization ends). No file is written then.
     """
-    config.check()
-    n = config.steps
-    data = np.full((n // config.decimation + 1, len(SIGNALS)), np.nan)
+    plan = check_run(regulator_fmu, plant_fmu, config)
     meta = {
         "task": vars(config.task) | {},
         "duration_s": config.duration,
@@ -222,41 +257,60 @@ def run_cosimulation(
         "coupling": config.coupling,
         "noise_std_m": config.noise_std,
         "noise_seed": config.noise_seed,
-        "regulator_fmu": str(regulator_fmu),
-        "plant_fmu": str(plant_fmu),
+        "regulator_fmu": _identity(regulator_fmu, plan.regulator_md),
+        "plant_fmu": _identity(plant_fmu, plan.plant_md),
+        "regulator_parameters": plan.regulator_parameters,
+        "plant_parameters": plan.plant_parameters,
     }
-    with FmuInstance(regulator_fmu, "regulator") as reg, FmuInstance(plant_fmu, "plant") as pl:
-        reg_opt = reg.check_ports(REGULATOR_PORTS)
-        pl_opt = pl.check_ports(PLANT_PORTS)
-        if "v" in reg_opt and "v" not in pl_opt:
-            raise InterfaceError(f"{regulator_fmu} needs the speed v, which {plant_fmu} "
-                                 "does not output")
-        reg_par = _coerce(reg, "regulator", config.regulator_parameters)
-        pl_par = _coerce(pl, "plant", config.plant_parameters)
-        meta["regulator_parameters"] = reg_par
-        meta["plant_parameters"] = pl_par
-        reg.instantiate(config.t0, reg_par)
-        pl.instantiate(config.t0, pl_par)
+    status, reason, steps, wall = "failed", "not started", 0, 0.0
+    with stopping.deferred(), FmuInstance(regulator_fmu, "regulator") as reg, \
+            FmuInstance(plant_fmu, "plant") as pl:
+        reg.instantiate(config.t0, plan.regulator_parameters)
+        pl.instantiate(config.t0, plan.plant_parameters)
         stream = CsvStream(csv_path, background=True) if csv_path is not None else None
+        rec = _Recorder(config, stream, keep_rows, "saturated" in plan.regulator_optional)
         t_wall = time.perf_counter()
-        rows, steps, status, reason = 0, 0, "failed", "not started"
         try:
             if stream is not None:
                 stream.__enter__()
-            rows, steps, status, reason = _loop(reg, pl, reg_opt, pl_opt, config, data, stream,
-                                                _progress(n) if progress else None)
+            steps, status, reason = _loop(reg, pl, plan, config, rec,
+                                          _progress(config.steps) if progress else None)
+        except OSError as exc:  # the CSV could not be written (disk full, ...)
+            status = "failed"
+            reason = f"{exc.strerror or exc} (at t = {config.t0 + rec.steps * config.dt:.6g} s)"
+            steps = max(rec.steps - 1, 0)
         finally:
             wall = time.perf_counter() - t_wall
             if stream is not None:
-                stream.__exit__(None, None, None)
+                try:
+                    stream.__exit__(None, None, None)
+                except OSError as exc:
+                    if status == "completed" or reason == "not started":
+                        status, reason = "failed", str(exc)
+    signum = stopping.received()
     meta.update(status=status, stop_reason=reason, steps=steps, wall_time_s=wall,
-                t_end_s=config.t0 + steps * config.dt, output_interval_s=config.decimation * config.dt)
-    return SimulationResult(data=data, n=rows, metadata=meta)
+                t_end_s=config.t0 + steps * config.dt,
+                output_interval_s=config.decimation * config.dt,
+                signal=stopping.signal_name(signum) if status == "interrupted" and signum else None)
+    t_end = config.t0 + steps * config.dt
+    metrics = rec.metrics.finish(steps=steps, wall_time_s=wall,
+                                 ended_at_switch=status == "completed"
+                                 and config.task.ends_segment(t_end))
+    data = rec.data()
+    return SimulationResult(data=data, n=len(data), metadata=meta, metrics=metrics)
 
 
-def _loop(reg, pl, reg_opt, pl_opt, config, data, stream, progress):
-    """The hot path. Returns (valid rows, steps done, status, stop reason)."""
+def _identity(path: Path, md: ModelDescription) -> dict[str, str]:
+    """What ran: the file and the FMU's own identity."""
+    return {"path": str(Path(path).resolve()), "model_name": md.modelName,
+            "model_identifier": md.coSimulation.modelIdentifier, "guid": md.guid}
+
+
+def _loop(reg, pl, plan: RunPlan, config: RunConfig, rec: _Recorder,
+          progress) -> tuple[int, str, str]:
+    """The hot path. Returns (steps done, status, stop reason)."""
     c_double, c_uint, c_int = ctypes.c_double, ctypes.c_uint, ctypes.c_int
+    reg_opt, pl_opt = plan.regulator_optional, plan.plant_optional
 
     def vrs(fmu, names):
         return (c_uint * len(names))(*[fmu.vr(x) for x in names])
@@ -289,10 +343,8 @@ def _loop(reg, pl, reg_opt, pl_opt, config, data, stream, progress):
     # Views that let one numpy slice assignment copy a whole output array into a row.
     reg_view = np.frombuffer(reg_out_val, dtype=np.float64)
     pl_view = np.frombuffer(pl_state_val, dtype=np.float64)
-    reg_cols = [col[x] for x in reg_real]
-    pl_cols = [col[x] for x in pl_state]
-    reg_slice = _as_slice(reg_cols)
-    pl_slice = _as_slice(pl_cols)
+    reg_slice = _as_slice([col[x] for x in reg_real])
+    pl_slice = _as_slice([col[x] for x in pl_state])
 
     r, p = reg.raw, pl.raw
     r_set, r_get, r_getb, r_step = (r["fmi2SetReal"], r["fmi2GetReal"], r["fmi2GetBoolean"],
@@ -308,13 +360,18 @@ def _loop(reg, pl, reg_opt, pl_opt, config, data, stream, progress):
     jacobi = config.coupling == "jacobi"
     c_time, c_yg, c_sat, c_fp, c_ym = (col["time"], col["y_g"], col["saturated"], col["F_p"],
                                        col["y_m"])
-    flushed = 0
     m = config.decimation
+    # One block of rows and of every step's (y_g, y, saturated) for the metrics; both are
+    # handed to the recorder every _BLOCK steps, so memory does not grow with duration.
+    rows_buf = np.full((_BLOCK // m + 2, len(SIGNALS)), np.nan)
+    step_yg, step_y, step_sat = np.empty(_BLOCK), np.empty(_BLOCK), np.zeros(_BLOCK)
+    j = i = 0  # rows and steps in the current block
     # On steps that are not kept (output interval coarser than dt) only the calls the
-    # loop needs are made: u from the regulator, y from the plant.
+    # loop needs are made: u and the saturation flag from the regulator, y from the plant.
     reg_u_vr = vrs(reg, ["u"])
     pl_y_vr = vrs(pl, ["y", "v"] if i_v is not None else ["y"])
     n_pl_y = len(pl_y_vr)
+    warn = fmi2Warning
 
     def fill_inputs(k: int, t: float, y_g: float) -> None:
         """The regulator's input values at step k (measurement noise, optional inputs)."""
@@ -333,27 +390,25 @@ def _loop(reg, pl, reg_opt, pl_opt, config, data, stream, progress):
     def fail(fmu, what, status):
         return f"{fmu.failure(what, f'status {status}')}"
 
-    if p_get(pc, pl_state_vr, n_pl, pl_state_val) > 1:
-        return 0, 0, "failed", fail(pl, "fmi2GetReal", "error")
+    def flush():
+        nonlocal i, j
+        ni, nj, i, j = i, j, 0, 0  # reset first: a failed write must not resend the block
+        rec.flush(rows_buf[:nj], step_yg[:ni], step_y[:ni], step_sat[:ni])
+
+    if p_get(pc, pl_state_vr, n_pl, pl_state_val) > warn:
+        return 0, "failed", fail(pl, "fmi2GetReal", "error")
     if jacobi:
         fill_inputs(0, t0, task(t0))
-        if r_set(rc, reg_in, n_in, reg_in_val) > 1:
-            return 0, 0, "failed", fail(reg, "fmi2SetReal", "error")
+        if r_set(rc, reg_in, n_in, reg_in_val) > warn:
+            return 0, "failed", fail(reg, "fmi2SetReal", "error")
     k = 0
-    rows = 0  # rows complete so far; row k is complete once its doStep is reached
-    # Ctrl-C sets a flag checked once a step: a KeyboardInterrupt raised at any point
-    # could land inside an FMU's Python code (pythonfmu then destroys the instance) or
-    # in the middle of a CSV write.
-    interrupted = [False]
-    previous = None
-    if threading.current_thread() is threading.main_thread():
-        previous = signal.signal(signal.SIGINT, lambda *_: interrupted.__setitem__(0, True))
     try:
         for k in range(n + 1):
-            if interrupted[0]:
-                return rows, k, "interrupted", f"interrupted by the user at t = {t0 + k * dt:.6g} s"
+            if stopping.received() is not None:
+                return k, "interrupted", (f"interrupted by "
+                                          f"{stopping.signal_name(stopping.received())}")
             t = t0 + k * dt
-            keep = k % m == 0
+            keep = k % m == 0 or k == n
             y_g = task(t)
             if not jacobi:
                 if plain:
@@ -361,23 +416,29 @@ def _loop(reg, pl, reg_opt, pl_opt, config, data, stream, progress):
                     reg_in_val[1] = pl_state_val[0]
                 else:
                     fill_inputs(k, t, y_g)
-                if r_set(rc, reg_in, n_in, reg_in_val) > 1:
-                    return rows, k, "failed", fail(reg, f"fmi2SetReal at t = {t:.6g} s", "error")
+                if r_set(rc, reg_in, n_in, reg_in_val) > warn:
+                    return k, "failed", fail(reg, f"fmi2SetReal at t = {t:.6g} s", "error")
             if (r_get(rc, reg_out, n_reg, reg_out_val) if keep
-                    else r_get(rc, reg_u_vr, 1, reg_out_val)) > 1:
-                return rows, k, "failed", fail(reg, f"fmi2GetReal at t = {t:.6g} s", "error")
+                    else r_get(rc, reg_u_vr, 1, reg_out_val)) > warn:
+                return k, "failed", fail(reg, f"fmi2GetReal at t = {t:.6g} s", "error")
+            if has_sat and r_getb(rc, sat_vr, 1, sat_val) > warn:
+                return k, "failed", fail(reg, f"fmi2GetBoolean at t = {t:.6g} s", "error")
             pl_in_val[0] = reg_out_val[0]
-            if p_set(pc, pl_in, 1, pl_in_val) > 1:
-                return rows, k, "failed", fail(pl, f"fmi2SetReal at t = {t:.6g} s", "error")
+            if p_set(pc, pl_in, 1, pl_in_val) > warn:
+                return k, "failed", fail(pl, f"fmi2SetReal at t = {t:.6g} s", "error")
+            step_yg[i] = y_g
+            step_y[i] = pl_state_val[0]
+            step_sat[i] = sat_val[0]
+            i += 1
             if keep:
-                row = data[k // m]
+                row = rows_buf[j]
+                j += 1
                 row[c_time] = t
                 row[c_yg] = y_g
-                if has_sat:
-                    r_getb(rc, sat_vr, 1, sat_val)
-                    row[c_sat] = sat_val[0]
+                row[c_sat] = sat_val[0] if has_sat else np.nan
                 if has_fp:
-                    p_get(pc, fp_vr, 1, fp_val)
+                    if p_get(pc, fp_vr, 1, fp_val) > warn:
+                        return k, "failed", fail(pl, f"fmi2GetReal at t = {t:.6g} s", "error")
                     row[c_fp] = fp_val[0]
                 row[reg_slice] = reg_view
                 row[pl_slice] = pl_view
@@ -387,36 +448,29 @@ def _loop(reg, pl, reg_opt, pl_opt, config, data, stream, progress):
                 fill_inputs(k, t, y_g)
                 if keep:
                     row[c_ym] = reg_in_val[1]
-                if r_set(rc, reg_in, n_in, reg_in_val) > 1:
-                    return rows, k, "failed", fail(reg, f"fmi2SetReal at t = {t:.6g} s", "error")
-            if keep:
-                rows = k // m + 1
+                if r_set(rc, reg_in, n_in, reg_in_val) > warn:
+                    return k, "failed", fail(reg, f"fmi2SetReal at t = {t:.6g} s", "error")
             if k == n:
                 break
             st = p_step(pc, t, dt, 1)
-            if st > 1:
-                if has_ovl and p_getb(pc, ovl_vr, 1, ovl_val) <= 1 and ovl_val[0]:
-                    return rows, k, "failed", pl.failure(f"fmi2DoStep at t = {t:.6g} s",
-                                                      "tether overload")
-                return rows, k, "failed", fail(pl, f"fmi2DoStep at t = {t:.6g} s", st)
+            if st > warn:
+                if has_ovl and p_getb(pc, ovl_vr, 1, ovl_val) <= warn and ovl_val[0]:
+                    return k, "failed", pl.failure(f"fmi2DoStep at t = {t:.6g} s",
+                                                   "tether overload")
+                return k, "failed", fail(pl, f"fmi2DoStep at t = {t:.6g} s", st)
             st = r_step(rc, t, dt, 1)
-            if st > 1:
-                return rows, k, "failed", fail(reg, f"fmi2DoStep at t = {t:.6g} s", st)
-            if ((p_get(pc, pl_state_vr, n_pl, pl_state_val) if (k + 1) % m == 0
-                    else p_get(pc, pl_y_vr, n_pl_y, pl_state_val)) > 1):
-                return rows, k, "failed", fail(pl, f"fmi2GetReal at t = {t + dt:.6g} s", "error")
-            if rows - flushed >= _BLOCK:
-                if stream is not None:
-                    stream.write(data[flushed:rows])
-                flushed = rows
+            if st > warn:
+                return k, "failed", fail(reg, f"fmi2DoStep at t = {t:.6g} s", st)
+            if ((p_get(pc, pl_state_vr, n_pl, pl_state_val) if (k + 1) % m == 0 or k + 1 == n
+                    else p_get(pc, pl_y_vr, n_pl_y, pl_state_val)) > warn):
+                return k, "failed", fail(pl, f"fmi2GetReal at t = {t + dt:.6g} s", "error")
+            if i == _BLOCK:
+                flush()
                 if progress is not None:
                     progress(k)
-        return rows, n, "completed", ""
+        return n, "completed", ""
     finally:
-        if previous is not None:
-            signal.signal(signal.SIGINT, previous)
-        if stream is not None:
-            stream.write(data[flushed:rows])
+        flush()
         if progress is not None:
             progress.finish()
 

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from cosim.master import RunConfig
+from cosim.config import RunConfig
 from cosim.noise import MeasurementNoise
 from cosim.regulators import REGULATORS, plain_parameters
 from cosim.results import SIGNALS, SimulationResult
@@ -24,7 +24,7 @@ def run_plain(config: RunConfig, regulator: str = "lfm") -> SimulationResult:
     ``config.regulator_parameters`` and ``config.plant_parameters`` are keyword
     arguments of its parameter class and of :class:`plant.rov.RovParameters`.
     """
-    config.check()
+    config.validate()
     choice = REGULATORS[regulator]
     reg = choice.law(plain_parameters(choice.params,
                                       choice.parameters | dict(config.regulator_parameters)))

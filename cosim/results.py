@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO
 
 import numpy as np
+
+from cosim.metrics import Metrics
 
 __all__ = ["SIGNALS", "CsvStream", "SimulationResult", "json_safe"]
 
@@ -53,14 +54,19 @@ class SimulationResult:
         Number of valid rows (fewer than ``len(data)`` if the run stopped early).
     metadata : dict
         Scenario, coupling, step, status and the reason of an early stop.
+    metrics : Metrics, optional
+        Figures of merit computed by the master from every step (also when ``data``
+        keeps fewer rows).
     """
 
     data: np.ndarray
     n: int
     metadata: dict = field(default_factory=dict)
+    metrics: Metrics | None = None
 
     @property
     def columns(self) -> tuple[str, ...]:
+        """Signal names, in column order."""
         return tuple(SIGNALS)
 
     @property
@@ -85,8 +91,6 @@ class SimulationResult:
         with CsvStream(path) as stream:
             stream.write(self.data[: self.n])
 
-    def save_metadata(self, path: Path) -> None:
-        Path(path).write_text(json.dumps(self.metadata, indent=2) + "\n")
 
 
 def _write_rows(fh: IO[str], rows: np.ndarray) -> None:
@@ -94,14 +98,35 @@ def _write_rows(fh: IO[str], rows: np.ndarray) -> None:
     fh.flush()
 
 
-def _writer_process(path: str, conn) -> None:
-    """Child process: append the blocks it receives to ``path`` until ``None``."""
+def _writer_process(path: str, conn, parent_end) -> None:
+    """Child process: append the blocks it receives to ``path`` until ``None``.
+
+    It closes the parent's end of the pipe it inherited, so that the parent's death
+    (whatever kills it) is an end-of-file here, and asks the kernel to kill it with its
+    parent as well. A write error goes back to the parent as one line of text.
+    """
+    import ctypes
+    import os
     import signal
 
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
-    with open(path, "a", newline="\n") as fh:
-        while (rows := conn.recv()) is not None:
-            _write_rows(fh, rows)
+    parent_end.close()
+    for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+        signal.signal(s, signal.SIG_IGN)  # the parent's to handle; it then closes us
+    try:
+        ctypes.CDLL(None).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+    if os.getppid() == 1:
+        os._exit(1)  # the parent died before the line above
+    try:
+        with open(path, "a", newline="\n") as fh:
+            while (rows := conn.recv()) is not None:
+                _write_rows(fh, rows)
+    except EOFError:
+        os._exit(1)  # the parent is gone
+    except OSError as exc:
+        conn.send(f"writing {path} failed: {exc.strerror or exc}")
+        os._exit(1)
 
 
 class CsvStream:
@@ -129,38 +154,48 @@ class CsvStream:
             # fork: the child needs nothing but numpy and the pipe; it never touches
             # the FMUs loaded in this process.
             ctx = mp.get_context("fork")
-            receive, self._conn = ctx.Pipe(duplex=False)
-            self._proc = ctx.Process(target=_writer_process, args=(str(self.path), receive),
-                                     daemon=True)
+            child_end, self._conn = ctx.Pipe(duplex=True)
+            self._proc = ctx.Process(target=_writer_process,
+                                     args=(str(self.path), child_end, self._conn), daemon=True)
             self._proc.start()
-            receive.close()  # if the child dies, sending fails instead of blocking
+            child_end.close()  # if the child dies, sending fails instead of blocking
         else:
             self._fh = self.path.open("a", newline="\n")
         return self
 
+    def _child_error(self) -> str:
+        try:
+            if self._conn.poll(1.0):
+                return self._conn.recv()
+        except (OSError, EOFError):
+            pass
+        return f"writing {self.path} failed in the writer process"
+
     def write(self, rows: np.ndarray) -> None:
+        """Append ``rows`` (one column per :data:`SIGNALS` entry); raises ``OSError``."""
         if not len(rows):
             return
         if self._conn is not None:
             try:
                 self._conn.send(np.array(rows, copy=True))
-            except OSError as exc:
-                raise OSError(f"writing {self.path} failed: the writer process is gone") from exc
+            except OSError:
+                raise OSError(self._child_error()) from None
         else:
             _write_rows(self._fh, rows)
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, exc_type, *_) -> None:
         if self._conn is not None:
             try:
                 self._conn.send(None)
             except OSError:
                 pass  # already gone: the exit code below tells
-            self._conn.close()
             self._proc.join()
             code = self._proc.exitcode
+            message = self._child_error() if code != 0 else ""
+            self._conn.close()
             self._conn = self._proc = None
-            if code != 0:
-                raise OSError(f"writing {self.path} failed in the writer process (exit code {code})")
+            if code != 0 and exc_type is None:
+                raise OSError(message)
         if self._fh is not None:
-            self._fh.close()
-            self._fh = None
+            fh, self._fh = self._fh, None
+            fh.close()

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from cosim.master import RunConfig
+from cosim.config import RunConfig
 from cosim.tasks import Task
 
 __all__ = ["SCENARIOS", "Scenario"]

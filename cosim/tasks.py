@@ -1,4 +1,4 @@
-"""Task signals of the paper's experiments (DESIGN.md section 5).
+"""Task signals of the paper's experiments (section 5 of the paper).
 
 Step-like (22): ``y_g = y_g0 + A sign(sin(2 pi f t + phi))``;
 harmonic (23):  ``y_g = y_g0 + A sin(2 pi f t + phi)``.
@@ -78,6 +78,15 @@ class Task:
         def harmonic(t: float) -> float:
             return y_g0 + A * sin(w * t + phi)
         return harmonic
+
+    def ends_segment(self, t: float) -> bool:
+        """Whether a run ending at ``t`` (s) ends a whole segment of the task: always for
+        the harmonic task (one segment), at a switching instant for the step task."""
+        if self.kind != "step":
+            return True
+        cycles = round(self.f * t + self.phi / (2.0 * math.pi), 12)
+        frac = cycles - math.floor(cycles)
+        return frac == 0.0 or frac == 0.5
 
     def derivatives(self):
         """Closure ``t -> (y_g', y_g'')`` (m/s, m/s^2), for regulators that take them.

@@ -21,7 +21,15 @@ from paramspec import ParameterError, param, validate
 from plant.propulsion import PropulsionParameters, Thruster
 from plant.tether import TetherConfig, TetherTable
 
-__all__ = ["RovModel", "RovParameters", "tether_table"]
+__all__ = ["DT_INT_MIN", "SPEED_LIMIT", "RovModel", "RovParameters", "tether_table"]
+
+#: Smallest internal step (s): below it each 1 ms communication step takes more than 100
+#: RK4 sub-steps (over half a millisecond of wall time) for no accuracy a user can see
+#: (the RK4 error at 1 ms is already 1.7e-10 m over 100 s).
+DT_INT_MIN = 1e-5
+#: Speed (m/s) beyond which the state is taken as diverged: the thruster's 205 N against
+#: the body drag gives at most about 0.74 m/s.
+SPEED_LIMIT = 100.0
 
 
 @dataclass(frozen=True)
@@ -43,14 +51,16 @@ class RovParameters:
     v_wg: float = param(-1.0, "m/s", "water (current) speed over ground")
     F_b: float = param(0.0, "N", "net buoyancy, positive up")
     F_break: float = param(2000.0, "N", "tether breaking force (emergency above)", gt=0.0)
-    y0: float = param(-10.0, "m", "initial position, positive up")
+    y0: float = param(-10.0, "m", "initial position, positive up (at or below the surface)",
+                      le=0.0)
     v0: float = param(0.0, "m/s", "initial vertical speed")
     m_payload: float = param(0.0, "kg", "payload mass captured at t_payload", ge=0.0)
     t_payload: float = param(60.0, "s", "time the payload is captured")
     eta_T: float = param(1.0, "1", "thrust efficiency factor", gt=0.0, le=2.0)
     dv_wg: float = param(0.0, "m/s", "change of the current speed v_wg at t_current")
     t_current: float = param(40.0, "s", "time the current speed changes by dv_wg")
-    dt_int: float = param(0.001, "s", "largest internal RK4 step", gt=0.0, le=1.0)
+    dt_int: float = param(0.001, "s", "largest internal RK4 step (at least 1e-5 s: below it a "
+                          "1 ms step costs over 100 sub-steps)", ge=DT_INT_MIN, le=1.0)
 
     def validate(self) -> None:
         """Raise :class:`paramspec.ParameterError` naming the first invalid parameter."""
@@ -165,8 +175,8 @@ class RovModel:
         self.F_c = (self._tab1 if t >= self._t_cur else self._tab0)(-y)
         m = self._m1 if t >= self._t_pay else self._m0
         self.a = (self.F_p + self.F_h + self.F_c + self._F_b) / m
-        if abs(self.F_c) > self.params.F_break:
-            self.overload = True
+        if abs(self.F_c) > self.params.F_break and self.divergence() is None:
+            self.overload = True  # a real overload, not the force of a diverged state
 
     def advance(self, t: float, H: float) -> None:
         """Integrate from ``t`` to ``t + H`` (s) with ``u`` held, by RK4 sub-steps.
@@ -192,6 +202,25 @@ class RovModel:
         self.t = t + H
         self.y, self.v = y, v
         self.evaluate()
+
+    def divergence(self) -> str | None:
+        """Why the state is not physical (non-finite, or absurd depth or speed), else None.
+
+        A numerical blow-up (e.g. a mass of 1e-12 kg, an unstable sub-step) reaches such
+        states long before anything else notices; the depth bound is ten tether lengths.
+        """
+        y, v, a = self.y, self.v, self.a
+        if not (math.isfinite(y) and math.isfinite(v) and math.isfinite(a)):
+            why = "non-finite state"
+        elif abs(y) > 10.0 * self.params.L_c:
+            why = f"|y| beyond 10 L_c = {10.0 * self.params.L_c:g} m"
+        elif abs(v) > SPEED_LIMIT:
+            why = f"|v| beyond {SPEED_LIMIT:g} m/s"
+        else:
+            return None
+        return (f"the plant's state diverged at t = {self.t:.6g} s ({why}: y = {y:.6g} m, "
+                f"v = {v:.6g} m/s, a = {a:.6g} m/s2): the integration is unstable; check m = "
+                f"{self.params.m:g} kg, m_payload and dt_int = {self.params.dt_int:g} s")
 
     def thruster_force(self, u: float, v: float = 0.0) -> float:
         """Thrust ``eta_T F_p(v, u)`` (N) at control ``u`` (1) and speed ``v`` (m/s)."""

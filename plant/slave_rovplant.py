@@ -4,7 +4,8 @@ A thin shell over :class:`plant.rov.RovModel`. The tether table is built when
 initialization ends (parameters are then known); outputs are valid from then on and
 before the first step. One ``doStep`` of any size integrates with RK4 sub-steps of at
 most ``dt_int`` with ``u`` held. ``u`` outside [-1, 1] is clamped and reported once in the
-log; a non-finite ``u`` is an error. Exceeding ``F_break`` sets ``tether_overload`` and
+log; a non-finite ``u`` is an error. A state that diverges (non-finite or absurd) fails
+the step with a message saying so; exceeding ``F_break`` sets ``tether_overload`` and
 fails the step.
 
 The module's file name is unique to this FMU (see slave_regulator.py).
@@ -105,6 +106,11 @@ class RovPlant(Fmi2Slave):
             return False
         model = self._model
         model.advance(current_time, step_size)
+        diverged = model.divergence()
+        if diverged is not None:
+            self._failed = diverged
+            log_error(self, self._failed)
+            return False
         if model.overload:
             p = model.params
             self._failed = (f"tether overload at t = {model.t:.6g} s: |F_c| = {abs(model.F_c):.6g} N "

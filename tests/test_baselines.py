@@ -7,7 +7,7 @@ import math
 import pytest
 from scipy.optimize import brentq
 
-from cosim.master import RunConfig
+from cosim.config import RunConfig
 from cosim.plainloop import run_plain
 from cosim.tasks import Task
 from paramspec import ParameterError

@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cosim.master import RunConfig, run_cosimulation
+from cosim.config import RunConfig
+from cosim.master import run_cosimulation
 from cosim.plainloop import run_plain
 from cosim.regulators import REGULATORS
 from cosim.tasks import Task

@@ -9,9 +9,9 @@ import sys
 from cosim.study.bench import DRIVERS
 
 
-def test_quick_benchmark_reports_every_driver(tmp_path):
+def test_quick_benchmark_reports_every_driver(tmp_path, fmu_dir):
     out = subprocess.run([sys.executable, "-m", "cosim", "bench", "--steps", "2000", "--repeats",
-                          "1", "--json", str(tmp_path / "bench.json")],
+                          "1", "--json", str(tmp_path / "bench.json"), "--fmu-dir", str(fmu_dir)],
                          capture_output=True, text=True, timeout=600)
     assert out.returncode == 0, out.stderr
     report = json.loads((tmp_path / "bench.json").read_text())

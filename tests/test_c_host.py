@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 from fmpy import extract, read_model_description
 
-from cosim.master import RunConfig, run_cosimulation
+from cosim.config import RunConfig
+from cosim.master import run_cosimulation
 from cosim.tasks import Task
 
 HOST = Path(__file__).parent / "c_host" / "cosim_host.c"

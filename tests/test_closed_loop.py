@@ -7,9 +7,10 @@ import numpy as np
 import pytest
 
 from cosim.fmi.instance import FmuError, InterfaceError
-from cosim.master import OverrideError, RunConfig, parse_overrides, run_cosimulation
+from cosim.config import OverrideError, RunConfig, parse_overrides
+from cosim.master import run_cosimulation
 from cosim.plainloop import run_plain
-from cosim.study.metrics import compute_metrics
+from cosim.metrics import compute_metrics
 from cosim.tasks import Task
 
 
@@ -123,4 +124,4 @@ def test_output_interval_keeps_every_nth_sample_exactly(regulator_fmu, plant_fmu
     assert coarse.n == 121 and coarse.metadata["steps"] == 6000
     assert np.array_equal(coarse.data[: coarse.n], full.data[::50])
     with pytest.raises(ValueError, match="output interval"):
-        RunConfig(output_interval=0.0015).check()
+        RunConfig(output_interval=0.0015).validate()

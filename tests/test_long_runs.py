@@ -9,7 +9,8 @@ import sys
 
 import numpy as np
 
-from cosim.master import RunConfig, run_cosimulation
+from cosim.config import RunConfig
+from cosim.master import run_cosimulation
 from cosim.tasks import Task
 
 
@@ -46,10 +47,10 @@ def test_an_hour_at_1_ms_with_bounded_memory(tmp_path, regulator_fmu, plant_fmu)
     assert out.returncode == 0, out.stderr
     peak_mb = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
     assert peak_mb < 300.0
-    rows = np.loadtxt(tmp_path / "harmonic.csv", delimiter=",", skiprows=1)
+    rows = np.loadtxt(tmp_path / "Regulator" / "harmonic.csv", delimiter=",", skiprows=1)
     assert len(rows) == 3601
     assert np.array_equal(rows[:, 0], np.arange(3601) * 1.0)  # no drift of the time grid
-    report = json.loads((tmp_path / "harmonic.json").read_text())
+    report = json.loads((tmp_path / "Regulator" / "harmonic.json").read_text())
     assert report["steps"] == 3_600_000 and report["run"]["status"] == "completed"
     # Still tracking after an hour: the error stays at its periodic level.
     late = rows[:, 0] > 3500

@@ -12,14 +12,15 @@ import pytest
 
 from cosim.master import run_cosimulation
 from cosim.scenarios import SCENARIOS
-from cosim.study.metrics import _segments, compute_metrics
+from cosim.metrics import compute_metrics
+from reference_metrics import segments
 
 
 def _peak_past_task(result) -> float:
     """Largest excursion beyond the task after each step, over the whole segment."""
     e = result["y_g"] - result["y"]
     worst = 0.0
-    for a, b in _segments(result["y_g"]):
+    for a, b in segments(result["y_g"]):
         seg = e[a:b]
         s = np.sign(seg[0] if seg[0] != 0 else seg[1])
         worst = max(worst, float(np.max(-s * seg)))

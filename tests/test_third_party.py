@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 from fmpy import read_model_description
 
-from cosim.master import RunConfig, run_cosimulation
+from cosim.config import RunConfig
+from cosim.master import run_cosimulation
 from cosim.tasks import Task
 
 STEPS = 100_000  # the paper's 100 s at 1 ms

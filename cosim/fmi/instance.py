@@ -7,6 +7,7 @@ calls the ctypes function pointers of the FMU binary directly with preallocated 
 
 from __future__ import annotations
 
+import os
 import shutil
 import tempfile
 import zipfile
@@ -21,8 +22,20 @@ from fmpy.fmi2 import (
     fmi2CallbackFunctions,
     fmi2CallbackLoggerTYPE,
 )
+from fmpy.model_description import ModelDescription
 
-__all__ = ["FmuError", "FmuInstance", "InterfaceError", "Port", "extract_safely"]
+__all__ = [
+    "MAX_FMU_BYTES",
+    "MAX_FMU_MEMBERS",
+    "FmuError",
+    "FmuInstance",
+    "InterfaceError",
+    "Port",
+    "check_ports",
+    "describe",
+    "extract_safely",
+    "remove_stale_folders",
+]
 
 _STATUS = {0: "OK", 1: "Warning", 2: "Discard", 3: "Error", 4: "Fatal", 5: "Pending"}
 
@@ -45,19 +58,131 @@ class Port:
     required: bool = True
 
 
+#: Caps on what one FMU may unpack (total bytes, member count); ours are well under 1 MB.
+#: ``ROV_COSIM_MAX_FMU_MB`` and ``ROV_COSIM_MAX_FMU_MEMBERS`` raise them.
+MAX_FMU_BYTES = int(float(os.environ.get("ROV_COSIM_MAX_FMU_MB", "256")) * 2**20)
+MAX_FMU_MEMBERS = int(os.environ.get("ROV_COSIM_MAX_FMU_MEMBERS", "10000"))
+_TEMP_PREFIX = "cosim_"
+_PLATFORM = "linux64"  # the only platform our FMUs and this master are built for
+
+
+def _check_file(path: Path) -> None:
+    if path.is_dir():
+        raise FmuError(f"{path} is a directory, not an FMU file")
+    if not path.exists():
+        raise FmuError(f"FMU file {path} does not exist")
+    if not path.is_file():
+        raise FmuError(f"{path} is not a regular file (an FMU is a zip archive)")
+
+
+def _checked_members(path: Path, z: zipfile.ZipFile, dest: Path | None) -> list[zipfile.ZipInfo]:
+    infos = z.infolist()
+    total = sum(i.file_size for i in infos)
+    if len(infos) > MAX_FMU_MEMBERS or total > MAX_FMU_BYTES:
+        raise FmuError(f"{path}: the archive unpacks to {total / 2**20:.1f} MB in {len(infos)} "
+                       f"members; refusing more than {MAX_FMU_BYTES / 2**20:g} MB or "
+                       f"{MAX_FMU_MEMBERS} members (ROV_COSIM_MAX_FMU_MB, "
+                       "ROV_COSIM_MAX_FMU_MEMBERS raise the caps)")
+    root = (dest or Path("/nonexistent-root")).resolve()
+    for info in infos:
+        target = (root / info.filename).resolve()
+        if target != root and root not in target.parents:
+            raise FmuError(f"{path}: archive member {info.filename!r} escapes the "
+                           "extraction folder; refusing to extract")
+    return infos
+
+
+def describe(path: Path) -> ModelDescription:
+    """The model description of the co-simulation FMU at ``path``, read without extracting.
+
+    Raises :class:`FmuError` for a missing file, a directory, a file that is not a zip,
+    an archive beyond the size caps or with members escaping its folder, a malformed
+    ``modelDescription.xml``, or an FMU without co-simulation.
+    """
+    path = Path(path)
+    _check_file(path)
+    try:
+        with zipfile.ZipFile(path) as z:
+            _checked_members(path, z, None)
+            names = set(z.namelist())
+            if "modelDescription.xml" not in names:
+                raise FmuError(f"{path}: not an FMU (no modelDescription.xml)")
+    except zipfile.BadZipFile as exc:
+        raise FmuError(f"{path}: not an FMU (not a zip archive: {exc})") from None
+    except OSError as exc:
+        raise FmuError(f"{path}: cannot be read: {exc.strerror or exc}") from None
+    try:
+        md = read_model_description(str(path))
+    except Exception as exc:  # fmpy raises plain Exceptions on bad XML
+        raise FmuError(f"{path}: invalid modelDescription.xml: {exc}") from None
+    if md.coSimulation is None:
+        raise FmuError(f"{path}: not a co-simulation FMU")
+    binary = f"binaries/{_PLATFORM}/{md.coSimulation.modelIdentifier}.so"
+    if binary not in names:
+        raise FmuError(f"{path}: has no binary for this platform ({binary})")
+    return md
+
+
 def extract_safely(path: Path, dest: Path) -> None:
-    """Unzip ``path`` into ``dest``, refusing members that would land outside it."""
+    """Unzip ``path`` into ``dest`` after checking its size and that no member would land
+    outside ``dest``; nothing is extracted when a check fails."""
     dest = dest.resolve()
     try:
         with zipfile.ZipFile(path) as z:
-            for info in z.infolist():
-                target = (dest / info.filename).resolve()
-                if target != dest and dest not in target.parents:
-                    raise FmuError(f"{path}: archive member {info.filename!r} escapes the "
-                                   "extraction folder; refusing to extract")
+            _checked_members(path, z, dest)
             z.extractall(dest)
     except zipfile.BadZipFile as exc:
         raise FmuError(f"{path}: not an FMU (not a zip archive: {exc})") from None
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True  # someone else's process
+    return True
+
+
+def remove_stale_folders(tmp: Path | None = None) -> list[Path]:
+    """Remove this user's extraction folders whose owning process is gone (a run killed
+    by SIGKILL leaves its folder behind); returns what was removed."""
+    tmp = Path(tmp or tempfile.gettempdir())
+    removed = []
+    for d in tmp.glob(f"{_TEMP_PREFIX}*"):
+        parts = d.name.split("_")
+        if len(parts) < 3 or not parts[1].isdigit():
+            continue
+        try:
+            if not d.is_dir() or d.is_symlink() or d.stat().st_uid != os.getuid():
+                continue
+        except OSError:
+            continue
+        if not _pid_alive(int(parts[1])):
+            shutil.rmtree(d, ignore_errors=True)
+            removed.append(d)
+    return removed
+
+
+def check_ports(variables: dict, ports: list[Port], where: str) -> list[str]:
+    """Raise :class:`InterfaceError` (naming ``where``) unless every required port is in
+    ``variables`` (name -> model variable) as declared; returns the optional ones present."""
+    present, problems = [], []
+    for p in ports:
+        v = variables.get(p.name)
+        if v is None:
+            if p.required:
+                problems.append(f"missing {p.type} {p.causality} {p.name!r}")
+            continue
+        if v.type != p.type or v.causality != p.causality:
+            problems.append(f"{p.name!r} is {v.type} {v.causality}, expected {p.type} "
+                            f"{p.causality}")
+            continue
+        present.append(p.name)
+    if problems:
+        raise InterfaceError(f"{where}: " + "; ".join(problems))
+    return present
 
 
 class FmuInstance:
@@ -73,18 +198,14 @@ class FmuInstance:
         self.log: list[str] = []
         self._slave: FMU2Slave | None = None
         self._initialized = False
-        if not self.path.is_file():
-            raise FmuError(f"FMU file {self.path} does not exist")
-        self._dir = Path(tempfile.mkdtemp(prefix=f"cosim_{instance_name}_"))
+        self.md = describe(self.path)
+        self.variables = {v.name: v for v in self.md.modelVariables}
+        remove_stale_folders()
+        # The owner's pid in the name lets a later run remove the folder if this process
+        # is killed before it can.
+        self._dir = Path(tempfile.mkdtemp(prefix=f"{_TEMP_PREFIX}{os.getpid()}_{instance_name}_"))
         try:
             extract_safely(self.path, self._dir)
-            try:
-                self.md = read_model_description(str(self._dir / "modelDescription.xml"))
-            except Exception as exc:  # fmpy raises plain Exceptions on bad XML
-                raise FmuError(f"{self.path}: invalid modelDescription.xml: {exc}") from None
-            if self.md.coSimulation is None:
-                raise FmuError(f"{self.path}: not a co-simulation FMU")
-            self.variables = {v.name: v for v in self.md.modelVariables}
         except BaseException:
             shutil.rmtree(self._dir, ignore_errors=True)
             raise
@@ -95,27 +216,14 @@ class FmuInstance:
 
         Returns the names of the optional ports that are present.
         """
-        present, problems = [], []
-        for p in ports:
-            v = self.variables.get(p.name)
-            if v is None:
-                if p.required:
-                    problems.append(f"missing {p.type} {p.causality} {p.name!r}")
-                continue
-            if v.type != p.type or v.causality != p.causality:
-                problems.append(f"{p.name!r} is {v.type} {v.causality}, expected {p.type} "
-                                f"{p.causality}")
-                continue
-            present.append(p.name)
-        if problems:
-            raise InterfaceError(f"{self.path} ({self.name}): " + "; ".join(problems))
-        return present
+        return check_ports(self.variables, ports, f"{self.path} ({self.name})")
 
     def parameters(self) -> dict[str, object]:
         """Name -> model variable of every settable parameter."""
         return {n: v for n, v in self.variables.items() if v.causality == "parameter"}
 
     def vr(self, name: str) -> int:
+        """Value reference of the variable ``name``."""
         return self.variables[name].valueReference
 
     def instantiate(self, start_time: float, parameters: dict[str, float | bool | int]) -> None:
@@ -128,10 +236,13 @@ class FmuInstance:
         self._callbacks.logger = fmi2CallbackLoggerTYPE(self._on_log)
         self._callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
         self._callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        slave = FMU2Slave(
-            guid=self.md.guid, unzipDirectory=str(self._dir),
-            modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=self.name,
-        )
+        try:
+            slave = FMU2Slave(
+                guid=self.md.guid, unzipDirectory=str(self._dir),
+                modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=self.name,
+            )
+        except Exception as exc:  # fmpy raises plain Exceptions when the binary will not load
+            raise FmuError(f"{self.path}: its binary cannot be loaded: {exc}") from None
         self._slave = slave
         self._call(lambda: slave.instantiate(callbacks=self._callbacks, loggingOn=False),
                    "fmi2Instantiate")
@@ -163,7 +274,9 @@ class FmuInstance:
         try:
             fn()
         except Exception as exc:
-            raise FmuError(self.failure(what, str(exc))) from None
+            # fmpy's text repeats the function's name: keep only what it adds.
+            detail = str(exc).removeprefix(f"{what} failed with ").removeprefix(what).strip(" :")
+            raise FmuError(self.failure(what, detail)) from None
 
     def failure(self, what: str, detail: str = "") -> str:
         """Message for a failed call, with the FMU's last log lines."""

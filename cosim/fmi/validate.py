@@ -27,7 +27,10 @@ def _schema_problems(xml: bytes) -> list[str]:
 
     xsd = Path(fmpy.__file__).parent / "schema" / "fmi2" / "fmi2ModelDescription.xsd"
     schema = etree.XMLSchema(etree.parse(str(xsd)))
-    doc = etree.fromstring(xml)
+    try:
+        doc = etree.fromstring(xml)
+    except etree.XMLSyntaxError as exc:
+        return [f"modelDescription.xml is not well-formed XML: {exc}"]
     if schema.validate(doc):
         return []
     return [f"line {e.line}: {e.message}" for e in schema.error_log]

@@ -29,15 +29,20 @@ from pathlib import Path
 
 import numpy as np
 
+from cosim.config import RunConfig
 from cosim.fmi.instance import FmuInstance
-from cosim.master import RunConfig, run_cosimulation
+from cosim.master import run_cosimulation
 from cosim.plainloop import run_plain
 from cosim.results import SIGNALS
 from cosim.tasks import Task
 
-__all__ = ["DRIVERS", "run_benchmark"]
+__all__ = ["DRIVERS", "DriverError", "run_benchmark"]
 
 DRIVERS = ("plain", "floor-min", "floor-master", "master", "master-10ms", "ecospy", "libcosimpy")
+
+
+class DriverError(RuntimeError):
+    """A driver cannot run here (its package is missing or cannot load its library)."""
 
 
 def _raw_pair(reg_path: Path, plant_path: Path):
@@ -180,7 +185,11 @@ def run_benchmark(reg_path: Path, plant_path: Path, *, steps: int = 100_000, rep
         jobs["plain"]()  # warm-up: imports and the tether table of this process
         for r in range(repeats):
             for d in drivers:
-                runs[d].append(jobs[d]())
+                try:
+                    runs[d].append(jobs[d]())
+                except (ImportError, OSError) as exc:
+                    raise DriverError(f"driver {d} cannot run here: {exc}; leave it out with "
+                                      "--drivers") from None
                 if report is not None:
                     us_step = runs[d][-1] / steps * 1e6
                     report(f"  repetition {r + 1}/{repeats}: {d:<13} {us_step:8.2f} us/step")

@@ -17,17 +17,19 @@ from pathlib import Path
 
 import numpy as np
 
-from cosim.master import run_cosimulation
+from cosim import stopping
+from cosim.master import check_run, run_cosimulation
+from cosim.outputs import OutputFolder
 from cosim.regulators import REGULATORS
 from cosim.results import SimulationResult, json_safe
 from cosim.scenarios import SCENARIOS
-from cosim.study.metrics import compute_metrics
 
-__all__ = ["ComparisonRow", "effort", "run_comparison", "update_docs"]
+_PLOT_EVERY = 10  # samples kept for the figures (10 ms at the default step)
+
+__all__ = ["ComparisonRow", "check_comparison", "effort", "run_comparison", "update_docs"]
 
 DOCS_BEGIN = "<!-- compare:begin (written by python -m cosim compare --docs) -->"
 DOCS_END = "<!-- compare:end -->"
-_PLOT_EVERY = 10  # samples kept for the figures (10 ms at the default step)
 
 
 @dataclass(frozen=True)
@@ -38,12 +40,12 @@ class ComparisonRow:
     regulator: str
     status: str
     overshoot_m: float
-    settling_time_s: float
-    rms_error_m: float
-    max_abs_error_m: float
+    settling_time_s: float | None
+    rms_error_m: float | None
+    max_abs_error_m: float | None
     effort_rms_u: float
     u_variation_per_s: float
-    saturation_fraction: float
+    saturation_fraction: float | None
 
 
 def effort(result: SimulationResult) -> tuple[float, float]:
@@ -54,48 +56,66 @@ def effort(result: SimulationResult) -> tuple[float, float]:
     return float(np.sqrt(np.mean(u * u))), float(np.sum(np.abs(np.diff(u))) / (t[-1] - t[0]))
 
 
-def run_comparison(fmu_dir: Path, out: Path, *, scenarios: list[str], regulators: list[str],
-                   duration: float = 100.0, dt: float = 0.001, plots: bool = True,
-                   report: Callable[[str], None] = print) -> list[ComparisonRow]:
-    """Run each regulator FMU of ``regulators`` with ``RovPlant.fmu`` on each scenario.
-
-    A run that fails part-way gives its metrics over what it computed and status
-    ``failed``; the comparison goes on.
-    """
-    out.mkdir(parents=True, exist_ok=True)
-    rows: list[ComparisonRow] = []
-    runs = {}
+def _configs(fmu_dir: Path, scenarios: list[str], regulators: list[str], duration: float,
+             dt: float):
     for s_name in scenarios:
-        sc = SCENARIOS[s_name]
-        traces = {}
         for r_name in regulators:
             choice = REGULATORS[r_name]
-            config = sc.config(choice.parameters, duration=duration, dt=dt)
-            result = run_cosimulation(fmu_dir / f"{choice.fmu}.fmu", fmu_dir / "RovPlant.fmu",
-                                      config, progress=False)
-            m = compute_metrics(result)
-            rms_u, tv = effort(result)
-            row = ComparisonRow(s_name, r_name, result.metadata["status"], m.overshoot_m,
-                                m.settling_time_s, m.rms_error_m, m.max_abs_error_m, rms_u, tv,
-                                m.saturation_fraction)
-            rows.append(row)
-            runs[f"{s_name}/{r_name}"] = {"stop_reason": result.metadata["stop_reason"],
-                                          "wall_time_s": result.metadata["wall_time_s"],
-                                          "regulator_parameters": choice.parameters}
-            report(f"{s_name:<12} {r_name:<9} overshoot {m.overshoot_m:6.3f} m  settling "
-                   f"{m.settling_time_s:6.2f} s  rms {m.rms_error_m:7.4f} m  "
-                   f"({result.metadata['wall_time_s']:.1f} s)")
-            sl = slice(0, result.n, _PLOT_EVERY)
-            traces[r_name] = (result.time[sl], result["y"][sl], result["u"][sl],
-                              result["y_g"][sl])
-        if plots:
-            _plot(out / f"{s_name}.png", sc, traces)
-    _write_tables(out, rows, runs, duration, dt)
+            config = SCENARIOS[s_name].config(choice.parameters, duration=duration, dt=dt)
+            yield s_name, r_name, fmu_dir / f"{choice.fmu}.fmu", fmu_dir / "RovPlant.fmu", config
+
+
+def check_comparison(fmu_dir: Path, *, scenarios: list[str], regulators: list[str],
+                     duration: float = 100.0, dt: float = 0.001) -> None:
+    """Check every run of the comparison before any starts (see :func:`check_run`)."""
+    for _, _, reg, plant, config in _configs(fmu_dir, scenarios, regulators, duration, dt):
+        check_run(reg, plant, config)
+
+
+def run_comparison(fmu_dir: Path, folder: OutputFolder, *, scenarios: list[str],
+                   regulators: list[str], duration: float = 100.0, dt: float = 0.001,
+                   plots: bool = True, report: Callable[[str], None] = print,
+                   ) -> list[ComparisonRow]:
+    """Run each regulator FMU of ``regulators`` with ``RovPlant.fmu`` on each scenario,
+    writing into the held output ``folder``.
+
+    A run that fails part-way gives its metrics over what it computed and status
+    ``failed``; the comparison goes on. A stop signal ends it after the run in progress
+    (its row says ``interrupted``); the tables then hold the runs done.
+    """
+    rows: list[ComparisonRow] = []
+    runs = {}
+    traces_of: dict[str, dict] = {s: {} for s in scenarios}
+    for s_name, r_name, reg, plant, config in _configs(fmu_dir, scenarios, regulators,
+                                                       duration, dt):
+        if stopping.received() is not None:
+            break
+        choice = REGULATORS[r_name]
+        traces = traces_of[s_name]
+        result = run_cosimulation(reg, plant, config, progress=False)
+        m = result.metrics
+        rms_u, tv = effort(result)
+        row = ComparisonRow(s_name, r_name, result.metadata["status"], m.overshoot_m,
+                            m.settling_time_s, m.rms_error_m, m.max_abs_error_m, rms_u, tv,
+                            m.saturation_fraction)
+        rows.append(row)
+        runs[f"{s_name}/{r_name}"] = {"stop_reason": result.metadata["stop_reason"],
+                                      "wall_time_s": result.metadata["wall_time_s"],
+                                      "regulator_parameters": choice.parameters}
+        report(f"{s_name:<12} {r_name:<9} overshoot {m.overshoot_m:6.3f} m  settling "
+               f"{_cell(m.settling_time_s, 2, 'never'):>6} s  rms {_cell(m.rms_error_m, 4):>7} m  "
+               f"({result.metadata['wall_time_s']:.1f} s)")
+        sl = slice(0, result.n, _PLOT_EVERY)
+        traces[r_name] = (result.time[sl], result["y"][sl], result["u"][sl], result["y_g"][sl])
+        if plots and len(traces) == len(regulators):
+            _plot(folder.stage(f"{s_name}.png"), SCENARIOS[s_name], traces)
+            folder.commit(s_name)
+    _write_tables(folder, rows, runs, duration, dt)
     return rows
 
 
-def _cell(x: float, digits: int) -> str:
-    return "n/a" if not math.isfinite(x) else f"{x:.{digits}f}"
+def _cell(x: float | None, digits: int, undefined: str = "n/a") -> str:
+    return undefined if x is None or not math.isfinite(x) else f"{x:.{digits}f}"
 
 
 def markdown_table(rows: list[ComparisonRow]) -> str:
@@ -104,24 +124,26 @@ def markdown_table(rows: list[ComparisonRow]) -> str:
             "max error (m) | RMS u | u variation (1/s) | saturated | status |\n"
             "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | --- |\n")
     lines = [f"| {r.scenario} | {REGULATORS[r.regulator].label} | {_cell(r.overshoot_m, 3)} | "
-             f"{_cell(r.settling_time_s, 1)} | {_cell(r.rms_error_m, 4)} | "
+             f"{_cell(r.settling_time_s, 1, 'never')} | {_cell(r.rms_error_m, 4)} | "
              f"{_cell(r.max_abs_error_m, 3)} | {_cell(r.effort_rms_u, 3)} | "
              f"{_cell(r.u_variation_per_s, 2)} | {_cell(100 * r.saturation_fraction, 0)} % | "
              f"{r.status} |" for r in rows]
     return head + "\n".join(lines) + "\n"
 
 
-def _write_tables(out: Path, rows, runs, duration, dt) -> None:
+def _write_tables(folder: OutputFolder, rows, runs, duration, dt) -> None:
     fields = list(asdict(rows[0])) if rows else []
-    with (out / "table.csv").open("w", newline="") as fh:
+    with folder.stage("table.csv").open("w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=fields)
         w.writeheader()
         for r in rows:
             w.writerow(asdict(r))
-    (out / "table.md").write_text(markdown_table(rows))
-    (out / "compare.json").write_text(json.dumps(json_safe(
+    folder.stage("table.md").write_text(markdown_table(rows))
+    folder.commit("table")
+    folder.stage("compare.json").write_text(json.dumps(json_safe(
         {"duration_s": duration, "dt_s": dt, "rows": [asdict(r) for r in rows], "runs": runs}),
         indent=2) + "\n")
+    folder.commit("compare")
 
 
 def update_docs(path: Path, rows: list[ComparisonRow], note: str) -> None:

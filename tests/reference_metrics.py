@@ -1,4 +1,8 @@
-"""Figures of merit of a run: overshoot, settling, tracking error, saturation.
+"""Reference for the metrics: the earlier offline computation over whole arrays.
+
+It finds the segments by the size of the task's jumps (not from the task) and works on
+complete arrays, so it shares no code with the online accumulator of ``cosim.metrics``;
+the tests compare both on real runs recorded at every step. Definitions:
 
 The run is cut into segments at every jump of the task (a step task); a run without
 jumps (harmonic) is one segment. In each segment, with ``s`` the sign of the error at
@@ -18,34 +22,13 @@ its start:
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
-
 import numpy as np
 
-from cosim.results import SimulationResult
 
-__all__ = ["Metrics", "compute_metrics"]
-
-
-@dataclass(frozen=True)
-class Metrics:
-    """Metrics of one run (SI units)."""
-
-    overshoot_m: float
-    settling_time_s: float
-    rms_error_m: float
-    max_abs_error_m: float
-    saturation_fraction: float
-    steps: int
-    wall_time_s: float
-    segment_end_errors_m: list[float]
-    error_window: str
-
-    def as_dict(self) -> dict:
-        return asdict(self)
+__all__ = ["reference_metrics", "segments"]
 
 
-def _segments(y_g: np.ndarray) -> list[tuple[int, int]]:
+def segments(y_g: np.ndarray) -> list[tuple[int, int]]:
     """[start, end) index ranges of constant-law parts, split at task jumps.
 
     A jump through sign(0) = 0 takes two samples; the sample in between belongs to no
@@ -72,13 +55,13 @@ def _segments(y_g: np.ndarray) -> list[tuple[int, int]]:
     return [(a, b) for a, b in bounds if b - a > 1]
 
 
-def compute_metrics(result: SimulationResult) -> Metrics:
-    """Metrics of ``result`` as defined in the module docstring."""
-    t, y_g, y = result.time, result["y_g"], result["y"]
+def reference_metrics(t: np.ndarray, y_g: np.ndarray, y: np.ndarray, saturated: np.ndarray) -> dict:
+    """Metrics as defined in the module docstring; settling ``None`` if a segment never settles."""
     e = y_g - y
     overshoot, settling, window = 0.0, 0.0, np.zeros(len(t), dtype=bool)
     end_errors = []
-    for a, b in _segments(y_g):
+    all_settled = True
+    for a, b in segments(y_g):
         seg = e[a:b]
         e0 = seg[0] if abs(seg[0]) > 0 else (seg[1] if len(seg) > 1 else 0.0)
         s = np.sign(e0) if e0 != 0 else 1.0
@@ -90,6 +73,7 @@ def compute_metrics(result: SimulationResult) -> Metrics:
         if len(crossed):
             overshoot = max(overshoot, float(np.max(-s * seg[crossed[0]:])))
         settled = i_settle < len(seg) - 1
+        all_settled = all_settled and settled
         if settled:
             start = i_settle
         else:
@@ -98,16 +82,11 @@ def compute_metrics(result: SimulationResult) -> Metrics:
         window[a + start:b] = True
         end_errors.append(float(abs(seg[-1])))
     tracked = e[window]
-    return Metrics(
-        overshoot_m=max(overshoot, 0.0),
-        settling_time_s=settling,
-        rms_error_m=float(np.sqrt(np.mean(tracked**2))) if len(tracked) else float("nan"),
-        max_abs_error_m=float(np.max(np.abs(tracked))) if len(tracked) else float("nan"),
-        saturation_fraction=float(np.mean(result["saturated"])),
-        steps=int(result.metadata.get("steps", len(t) - 1)),
-        wall_time_s=float(result.metadata.get("wall_time_s", float("nan"))),
-        segment_end_errors_m=end_errors,
-        error_window="after each transient: from each segment's settling instant (|e| within "
-                     "2 % of the segment's initial error) to the segment's end; for a segment "
-                     "that never settles, from the end of its first overshoot lobe",
-    )
+    return {
+        "overshoot_m": max(overshoot, 0.0),
+        "settling_time_s": settling if all_settled else None,
+        "rms_error_m": float(np.sqrt(np.mean(tracked**2))) if len(tracked) else None,
+        "max_abs_error_m": float(np.max(np.abs(tracked))) if len(tracked) else None,
+        "saturation_fraction": float(np.mean(saturated)),
+        "segment_end_errors_m": end_errors,
+    }

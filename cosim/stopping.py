@@ -1,0 +1,79 @@
+"""Ending a run on a signal: SIGINT, SIGTERM and SIGHUP stop it between two steps.
+
+Inside :func:`deferred` (the master's run) a stop signal only sets a flag that the loop
+reads once a step: an exception raised at an arbitrary point could land inside an FMU's
+Python code (pythonfmu then destroys the instance) or in the middle of a CSV write. A
+second signal, or one outside a run once :func:`install` is called (the CLI), raises
+:class:`Interrupted`, so the ``finally`` clauses still remove temporary files.
+"""
+
+from __future__ import annotations
+
+import signal
+import threading
+from collections.abc import Iterator
+from contextlib import contextmanager
+
+__all__ = ["STOP_SIGNALS", "Interrupted", "deferred", "install", "received", "signal_name"]
+
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+
+
+class Interrupted(Exception):  # noqa: N818 (the word users see)
+    """A stop signal arrived; ``exit_code`` is the shell's 128 + signal number."""
+
+    def __init__(self, signum: int) -> None:
+        self.signum = signum
+        self.exit_code = 128 + signum
+        super().__init__(f"interrupted by {signal_name(signum)}")
+
+
+class _State:
+    received: int | None = None
+    depth = 0
+
+
+def signal_name(signum: int) -> str:
+    """``SIGTERM`` for 15, and so on."""
+    try:
+        return signal.Signals(signum).name
+    except ValueError:
+        return f"signal {signum}"
+
+
+def _handler(signum: int, _frame) -> None:
+    first = _State.received is None
+    _State.received = signum
+    if _State.depth and first:
+        return
+    raise Interrupted(signum)
+
+
+def received() -> int | None:
+    """The stop signal received during the current or last run, if any."""
+    return _State.received
+
+
+def install() -> None:
+    """Make the stop signals raise :class:`Interrupted` (outside :func:`deferred`)."""
+    for s in STOP_SIGNALS:
+        signal.signal(s, _handler)
+
+
+@contextmanager
+def deferred() -> Iterator[None]:
+    """Within: the first stop signal sets the flag :func:`received` reads (main thread
+    only; elsewhere signals cannot be caught and nothing changes)."""
+    main = threading.current_thread() is threading.main_thread()
+    previous = {}
+    _State.received = None
+    _State.depth += 1
+    if main:
+        for s in STOP_SIGNALS:
+            previous[s] = signal.signal(s, _handler)
+    try:
+        yield
+    finally:
+        _State.depth -= 1
+        for s, h in previous.items():
+            signal.signal(s, h)

@@ -1,0 +1,1 @@
+"""Studies on runs: figures of merit, comparisons, figures and the speed benchmark."""
