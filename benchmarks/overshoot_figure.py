@@ -13,9 +13,9 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 
+from cosim.metrics import compute_metrics
 from cosim.plainloop import run_plain
 from cosim.scenarios import SCENARIOS
-from cosim.metrics import compute_metrics
 
 OUT = Path(__file__).resolve().parent.parent / "docs" / "figures" / "overshoot.png"
 

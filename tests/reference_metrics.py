@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import numpy as np
 
-
 __all__ = ["reference_metrics", "segments"]
 
 

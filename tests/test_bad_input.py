@@ -5,11 +5,9 @@ from __future__ import annotations
 
 import math
 import os
-import signal
 import subprocess
 import sys
 import tempfile
-import time
 import zipfile
 from pathlib import Path
 
@@ -19,8 +17,8 @@ from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Slave
 
-from cosim.fmi.instance import FmuError
 from cosim.config import RunConfig
+from cosim.fmi.instance import FmuError
 from cosim.master import run_cosimulation
 from plant.rov import RovModel, RovParameters
 
@@ -213,12 +211,15 @@ def _cli(*args, cwd=None):
 def _one_line_exit_2(out, *needles):
     assert out.returncode == 2, (out.returncode, out.stderr)
     assert "Traceback" not in out.stderr
-    assert out.stderr.count("\n") == 1, out.stderr
+    lines = out.stderr.strip().splitlines()  # a progress line may precede the error
+    assert sum(line.startswith("error:") for line in lines) == 1, out.stderr
+    assert all(line.startswith("error:") or " running " in line for line in lines), out.stderr
     for n in needles:
         assert n in out.stderr, out.stderr
 
 
-def test_cli_bad_input(tmp_path, regulator_fmu, plant_fmu):
+def test_cli_bad_input(tmp_path, regulator_fmu, plant_fmu, monkeypatch):
+    monkeypatch.setenv("ROV_COSIM_FMUS", str(regulator_fmu.parent))  # never the checkout's
     corrupt = tmp_path / "corrupt.fmu"
     corrupt.write_bytes(b"PK\x03\x04 broken")
     ro = tmp_path / "ro"

@@ -6,11 +6,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cosim.fmi.instance import FmuError, InterfaceError
 from cosim.config import OverrideError, RunConfig, parse_overrides
+from cosim.fmi.instance import FmuError, InterfaceError
 from cosim.master import run_cosimulation
-from cosim.plainloop import run_plain
 from cosim.metrics import compute_metrics
+from cosim.plainloop import run_plain
 from cosim.tasks import Task
 
 

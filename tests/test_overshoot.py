@@ -9,11 +9,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from reference_metrics import segments
 
 from cosim.master import run_cosimulation
-from cosim.scenarios import SCENARIOS
 from cosim.metrics import compute_metrics
-from reference_metrics import segments
+from cosim.scenarios import SCENARIOS
 
 
 def _peak_past_task(result) -> float:

@@ -9,8 +9,6 @@ from pathlib import Path
 
 import pytest
 
-from cosim.build import build_all
-
 ROOT = Path(__file__).resolve().parent.parent
 BLOCK = re.compile(r"<!-- tested: ([\w-]+) -->\s*```(\w+)\n(.*?)```", re.S)
 SNIPPETS = {m.group(1): (m.group(2), m.group(3)) for m in BLOCK.finditer(
@@ -18,8 +16,12 @@ SNIPPETS = {m.group(1): (m.group(2), m.group(3)) for m in BLOCK.finditer(
 
 
 @pytest.fixture(scope="module")
-def built():
-    build_all(ROOT / "fmus")
+def workdir(fmu_dir, tmp_path_factory):
+    """A folder laid out like the checkout (``fmus/``, ``tests/``), written only by tests."""
+    d = tmp_path_factory.mktemp("readme")
+    (d / "fmus").symlink_to(fmu_dir)
+    (d / "tests").symlink_to(ROOT / "tests")
+    return d
 
 
 def test_the_readme_has_the_four_hosts():
@@ -27,12 +29,13 @@ def test_the_readme_has_the_four_hosts():
 
 
 @pytest.mark.parametrize("name", sorted(SNIPPETS))
-def test_snippet_runs(built, name):
+def test_snippet_runs(workdir, name):
     lang, code = SNIPPETS[name]
     env_path = str(Path(sys.executable).parent)
     cmd = [sys.executable, "-c", code] if lang == "python" else ["bash", "-euo", "pipefail", "-c", code]
     env = {"PATH": f"{env_path}:/usr/bin:/bin", "HOME": str(Path.home())}
-    out = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=600, env=env)
+    env["TMPDIR"] = str(workdir)
+    out = subprocess.run(cmd, cwd=workdir, capture_output=True, text=True, timeout=600, env=env)
     assert out.returncode == 0, out.stdout + out.stderr
     assert out.stdout.strip(), "the snippet printed nothing"
     if name == "c-host":
