@@ -217,11 +217,6 @@ def _held(path: Path):
         folder.__exit__(None, None, None)
 
 
-def _check_fmu_arg(path: str | None, what: str) -> None:
-    if path is not None and Path(path).is_dir():
-        raise CliError(f"--{what} {path} is a directory, not an FMU file")
-
-
 def _run(args: argparse.Namespace) -> int:
     from cosim import stopping
     from cosim.config import ConfigError, parse_overrides
@@ -230,8 +225,6 @@ def _run(args: argparse.Namespace) -> int:
     from cosim.scenarios import SCENARIOS
 
     scenarios = tuple(SCENARIOS) if args.scenario == "all" else (args.scenario,)
-    _check_fmu_arg(args.regulator, "regulator")
-    _check_fmu_arg(args.plant, "plant")
     try:
         overrides = parse_overrides(args.set)
     except ConfigError as exc:
@@ -250,7 +243,7 @@ def _run(args: argparse.Namespace) -> int:
         except (ConfigError, FmuError) as exc:
             raise CliError(str(exc)) from None
     out = Path(args.out) / name
-    rows, failed, code = [], None, 0
+    rows, code = [], 0
     try:
         with _held(out) as folder:
             _run_scenarios(args, folder, name, reg_path, plant_path, scenarios, configs, rows)
