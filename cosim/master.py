@@ -263,8 +263,8 @@ def run_cosimulation(
         "plant_parameters": plan.plant_parameters,
     }
     status, reason, steps, wall = "failed", "not started", 0, 0.0
-    with stopping.deferred(), FmuInstance(regulator_fmu, "regulator") as reg, \
-            FmuInstance(plant_fmu, "plant") as pl:
+    with stopping.deferred(), FmuInstance(regulator_fmu, "regulator", plan.regulator_md) as reg, \
+            FmuInstance(plant_fmu, "plant", plan.plant_md) as pl:
         reg.instantiate(config.t0, plan.regulator_parameters)
         pl.instantiate(config.t0, plan.plant_parameters)
         stream = CsvStream(csv_path, background=True) if csv_path is not None else None

@@ -189,16 +189,18 @@ class FmuInstance:
     """A loaded, instantiated co-simulation FMU.
 
     Use as a context manager: on exit it terminates (if initialized), frees the instance
-    and removes the extraction folder, also after an error.
+    and removes the extraction folder, also after an error. ``md`` is the model
+    description if :func:`describe` already read it (the master checks a run first).
     """
 
-    def __init__(self, path: Path, instance_name: str) -> None:
+    def __init__(self, path: Path, instance_name: str,
+                 md: ModelDescription | None = None) -> None:
         self.path = Path(path)
         self.name = instance_name
         self.log: list[str] = []
         self._slave: FMU2Slave | None = None
         self._initialized = False
-        self.md = describe(self.path)
+        self.md = md if md is not None else describe(self.path)  # md: already checked
         self.variables = {v.name: v for v in self.md.modelVariables}
         remove_stale_folders()
         # The owner's pid in the name lets a later run remove the folder if this process
