@@ -288,11 +288,11 @@ def run_cosimulation(
                     if status == "completed" or reason == "not started":
                         status, reason = "failed", str(exc)
     signum = stopping.received()
+    t_end = config.t0 + steps * config.dt
     meta.update(status=status, stop_reason=reason, steps=steps, wall_time_s=wall,
-                t_end_s=config.t0 + steps * config.dt,
+                t_end_s=t_end,
                 output_interval_s=config.decimation * config.dt,
                 signal=stopping.signal_name(signum) if status == "interrupted" and signum else None)
-    t_end = config.t0 + steps * config.dt
     metrics = rec.metrics.finish(steps=steps, wall_time_s=wall,
                                  ended_at_switch=status == "completed"
                                  and config.task.ends_segment(t_end))

@@ -82,11 +82,8 @@ class Task:
     def ends_segment(self, t: float) -> bool:
         """Whether a run ending at ``t`` (s) ends a whole segment of the task: always for
         the harmonic task (one segment), at a switching instant for the step task."""
-        if self.kind != "step":
-            return True
-        cycles = round(self.f * t + self.phi / (2.0 * math.pi), 12)
-        frac = cycles - math.floor(cycles)
-        return frac == 0.0 or frac == 0.5
+        # The step task is exactly y_g0 (sign(0)) at its switching instants only.
+        return self.kind != "step" or self.value(t) == self.y_g0
 
     def derivatives(self):
         """Closure ``t -> (y_g', y_g'')`` (m/s, m/s^2), for regulators that take them.
