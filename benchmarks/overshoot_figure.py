@@ -15,7 +15,7 @@ import matplotlib.pyplot as plt
 
 from cosim.metrics import compute_metrics
 from cosim.plainloop import run_plain
-from cosim.scenarios import SCENARIOS
+from cosim.study.scenarios import SCENARIOS
 
 OUT = Path(__file__).resolve().parent.parent / "docs" / "figures" / "overshoot.png"
 

@@ -18,7 +18,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
 
 from fmpy_driver import open_slave
 
-from cosim.build import build_fmu
+from cosim.fmi.build import build_fmu
 from plant.rov import RovModel
 from regulator.law import LfmRegulator
 

@@ -16,6 +16,8 @@ import sys
 from contextlib import contextmanager
 from pathlib import Path
 
+from paramspec import RovError
+
 __all__ = ["main"]
 
 
@@ -23,16 +25,17 @@ def _default_fmu_dir() -> Path:
     return Path(os.environ.get("ROV_COSIM_FMUS", "fmus"))
 
 
-class CliError(Exception):
+class CliError(RovError):
     """Bad input from the user: reported as one line, exit code 2."""
 
 
-class RunError(Exception):
+class RunError(RovError):
     """A failure after work started (I/O, a failed run): one line, exit code 1."""
 
 
 def _build(args: argparse.Namespace) -> int:
-    from cosim.build import BuildError, build_all
+    from cosim.errors import BuildError
+    from cosim.fmi.build import build_all
 
     try:
         built = build_all(Path(args.out), force=args.force)
@@ -44,7 +47,8 @@ def _build(args: argparse.Namespace) -> int:
 
 
 def _built_fmus(fmu_dir: Path) -> None:
-    from cosim.build import BuildError, build_all
+    from cosim.errors import BuildError
+    from cosim.fmi.build import build_all
 
     try:
         built = build_all(fmu_dir)
@@ -56,7 +60,7 @@ def _built_fmus(fmu_dir: Path) -> None:
 
 
 def _validate(args: argparse.Namespace) -> int:
-    from cosim.build import FMU_NAMES
+    from cosim.fmi.build import FMU_NAMES
     from cosim.fmi.validate import validate_fmu_file
 
     if args.fmus:
@@ -126,15 +130,15 @@ def _bench(args: argparse.Namespace) -> int:
 
 
 def _tune(args: argparse.Namespace) -> int:
-    from paramspec import ParameterError
-    from regulator.tuning import InfeasibleTuningError, tune, tune_from_map
+    from regulator.tuning import tune, tune_from_map
 
     criteria = dict(T_r=args.Tr, c=args.c, n=args.n, T_delta=args.dt, zeta=args.zeta, k=args.k)
     if args.set and not args.plant:
         raise CliError("--set is used only with --plant (plant.NAME=VALUE)")
     try:
         if args.plant:
-            from cosim.config import OverrideError, parse_overrides
+            from cosim.config import parse_overrides
+            from cosim.errors import OverrideError
             from plant.rov import RovModel, RovParameters
 
             try:
@@ -156,7 +160,7 @@ def _tune(args: argparse.Namespace) -> int:
             result = tune(tuple(args.alpha2), **criteria)
         else:
             raise CliError("tune needs --alpha2 MIN MAX or --plant")
-    except (InfeasibleTuningError, ParameterError, ValueError, ArithmeticError) as exc:
+    except RovError as exc:  # infeasible criteria, a parameter out of range, the tether
         raise CliError(str(exc)) from None
     if args.json:
         print(json.dumps(result.as_dict(), indent=2))
@@ -177,8 +181,9 @@ def _regulator_choice(args: argparse.Namespace):
     ``--regulator`` alone runs that FMU under its own model name; with ``--controller``
     the FMU must be the one that controller names, so the record says what ran.
     """
-    from cosim.fmi.instance import FmuError, describe
-    from cosim.regulators import REGULATORS
+    from cosim.errors import FmuError
+    from cosim.fmi.instance import describe
+    from cosim.study.regulators import REGULATORS
 
     if args.regulator is None:
         choice = REGULATORS[args.controller or "lfm"]
@@ -219,10 +224,10 @@ def _held(path: Path):
 
 def _run(args: argparse.Namespace) -> int:
     from cosim import stopping
-    from cosim.config import ConfigError, parse_overrides
-    from cosim.fmi.instance import FmuError
+    from cosim.config import parse_overrides
+    from cosim.errors import ConfigError, FmuError
     from cosim.master import check_run
-    from cosim.scenarios import SCENARIOS
+    from cosim.study.scenarios import SCENARIOS
 
     scenarios = tuple(SCENARIOS) if args.scenario == "all" else (args.scenario,)
     try:
@@ -251,12 +256,12 @@ def _run(args: argparse.Namespace) -> int:
         raise RunError(f"writing into {out} failed: {exc.strerror or exc}") from None
     _print_table(rows)
     print(f"results in {out}/")
-    failed = next(((r[0], r[2]) for r in rows if r[2]["status"] != "completed"), None)
+    failed = next(((r[0], r[2]) for r in rows if r[2].status != "completed"), None)
     if failed:
-        sc_name, meta = failed
-        print(f"error: scenario {sc_name} stopped at t = {meta['t_end_s']:.6g} s: "
-              f"{meta['stop_reason']} (the files keep what was computed, status "
-              f"{meta['status']!r})", file=sys.stderr)
+        sc_name, info = failed
+        print(f"error: scenario {sc_name} stopped at t = {info.t_end_s:.6g} s: "
+              f"{info.stop_reason} (the files keep what was computed, status "
+              f"{str(info.status)!r})", file=sys.stderr)
         code = 1
     signum = stopping.received()
     if signum is not None:
@@ -267,11 +272,10 @@ def _run(args: argparse.Namespace) -> int:
 def _run_scenarios(args, folder, name, reg_path, plant_path, scenarios, configs, rows) -> None:
     """Run each scenario into ``folder``; stop after the first that does not complete."""
     from cosim import stopping
-    from cosim.config import ConfigError
-    from cosim.fmi.instance import FmuError
+    from cosim.errors import ConfigError, FmuError
     from cosim.master import run_cosimulation
     from cosim.results import json_safe
-    from cosim.scenarios import SCENARIOS
+    from cosim.study.scenarios import SCENARIOS
 
     for sc_name in scenarios:
         sc, config = SCENARIOS[sc_name], configs[sc_name]
@@ -286,7 +290,7 @@ def _run_scenarios(args, folder, name, reg_path, plant_path, scenarios, configs,
         except (ConfigError, FmuError) as exc:
             raise CliError(str(exc)) from None
         report = {"scenario": sc_name, "description": sc.description, "controller": name,
-                  **result.metrics.as_dict(), "run": result.metadata}
+                  **result.metrics.as_dict(), "run": result.info.as_dict()}
         folder.stage(f"{sc_name}.json").write_text(
             json.dumps(json_safe(report), indent=2, default=str) + "\n")
         if not args.no_plot and result.n > 1:
@@ -296,15 +300,14 @@ def _run_scenarios(args, folder, name, reg_path, plant_path, scenarios, configs,
                      f"({config.coupling}, T_delta = {config.dt * 1e3:g} ms)")
             plot_run(result, folder.stage(f"{sc_name}.png"), title)
         folder.commit(sc_name)
-        rows.append((sc_name, result.metrics, result.metadata))
+        rows.append((sc_name, result.metrics, result.info))
         if not result.completed:
             return
 
 
 def _compare(args: argparse.Namespace) -> int:
     from cosim import stopping
-    from cosim.config import ConfigError
-    from cosim.fmi.instance import FmuError
+    from cosim.errors import ConfigError, FmuError
     from cosim.study.compare import check_comparison, run_comparison, update_docs
 
     if args.docs is not None:
@@ -350,13 +353,13 @@ def _scenario_names() -> tuple[str, ...]:
 
 
 def _scenarios():
-    from cosim.scenarios import SCENARIOS
+    from cosim.study.scenarios import SCENARIOS
 
     return SCENARIOS
 
 
 def _controller_names() -> tuple[str, ...]:
-    from cosim.regulators import REGULATORS
+    from cosim.study.regulators import REGULATORS
 
     return tuple(REGULATORS)
 
@@ -416,6 +419,18 @@ def _fmu_dir_option(p: argparse.ArgumentParser) -> None:
                         "(default: $ROV_COSIM_FMUS or ./fmus; now %(default)s)")
 
 
+def _versions() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    def of(dist: str) -> str:
+        try:
+            return version(dist)
+        except PackageNotFoundError:
+            return "not installed"
+    return (f"rov-lfm-cosim {of('rov-lfm-cosim')} (fmpy {of('fmpy')}, PythonFMU "
+            f"{of('pythonfmu')}, Python {sys.version.split()[0]})")
+
+
 def make_parser() -> argparse.ArgumentParser:
     """The argument parser of ``python -m cosim``."""
     fmt = argparse.ArgumentDefaultsHelpFormatter
@@ -425,6 +440,8 @@ def make_parser() -> argparse.ArgumentParser:
                     "co-simulation FMUs. Exit codes: 0 done, 1 a run failed part-way or an I/O "
                     "error, 2 bad input, 128+N stopped by signal N.",
     )
+    parser.add_argument("--version", action="version", version=_versions(),
+                        help="print the versions of this package, fmpy, PythonFMU and Python")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND",
                                 parser_class=_Parser)
 
@@ -549,6 +566,9 @@ def main(argv: list[str] | None = None) -> int:
     except RunError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1
+    except RovError as exc:  # one a command did not translate: bad input (2) or not (1)
+        print(f"error: {exc}", file=sys.stderr)
+        return 2 if isinstance(exc, ValueError) else 1
     except stopping.Interrupted as exc:
         print(f"error: {exc}; nothing more was run", file=sys.stderr)
         return exc.exit_code

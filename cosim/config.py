@@ -9,7 +9,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from cosim.tasks import Task
+from cosim.errors import ConfigError, OverrideError
+from task.signals import Task
 
 __all__ = [
     "COUPLINGS",
@@ -25,14 +26,6 @@ COUPLINGS = ("gauss-seidel", "jacobi")
 
 #: Most communication steps one run may take: about 11 h of wall time at 40 us a step.
 MAX_STEPS = 1_000_000_000
-
-
-class ConfigError(ValueError):
-    """A run configuration value outside its valid range (the message names it)."""
-
-
-class OverrideError(ConfigError):
-    """A ``--set`` names an unknown FMU or parameter, or gives a malformed value."""
 
 
 def is_multiple(x: float, step: float, rtol: float = 1e-9) -> bool:

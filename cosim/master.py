@@ -20,35 +20,37 @@ import math
 import sys
 import time
 from collections.abc import Callable
+from contextlib import ExitStack, nullcontext
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any, NamedTuple
 
 import numpy as np
 from fmpy.fmi2 import fmi2Warning
 from fmpy.model_description import ModelDescription
 
+import plant.signals as ps
+import regulator.signals as rs
 from cosim import stopping
-from cosim.config import ConfigError, OverrideError, RunConfig, is_multiple
-from cosim.fmi.instance import FmuInstance, InterfaceError, Port, check_ports, describe
+from cosim.config import RunConfig, is_multiple
+from cosim.errors import ConfigError, InterfaceError, OverrideError
+from cosim.fmi.instance import FmuInstance, Port, check_ports, describe
 from cosim.metrics import MetricsAccumulator
 from cosim.noise import MeasurementNoise
-from cosim.results import SIGNALS, CsvStream, SimulationResult
+from cosim.results import SIGNALS, CsvStream, RunInfo, RunStatus, SimulationResult
 
 __all__ = ["PLANT_PORTS", "REGULATOR_PORTS", "RunPlan", "check_run", "run_cosimulation"]
 
 REGULATOR_PORTS = [
-    Port("y_g", "Real", "input"), Port("y", "Real", "input"), Port("u", "Real", "output"),
+    Port.of(rs.Y_G), Port.of(rs.Y), Port.of(rs.U),
     # Inputs of regulators that need more than the LFM law (the inverse-dynamics
     # baseline): connected when present, from the plant's v and the task's derivatives.
-    Port("v", "Real", "input", False), Port("y_g_dot", "Real", "input", False),
-    Port("y_g_ddot", "Real", "input", False),
-    Port("u_hat", "Real", "output", False), Port("e_i", "Real", "output", False),
-    Port("chi_i", "Real", "output", False), Port("saturated", "Boolean", "output", False),
+    *(Port.of(s, required=False) for s in (rs.V, rs.Y_G_DOT, rs.Y_G_DDOT, rs.U_HAT, rs.E_I,
+                                           rs.CHI_I, rs.SATURATED)),
 ]
 PLANT_PORTS = [
-    Port("u", "Real", "input"), Port("y", "Real", "output"),
-    Port("v", "Real", "output", False), Port("F_p", "Real", "output", False),
-    Port("F_c", "Real", "output", False), Port("tether_overload", "Boolean", "output", False),
+    Port.of(ps.U), Port.of(ps.Y),
+    *(Port.of(s, required=False) for s in (ps.V, ps.F_P, ps.F_C, ps.TETHER_OVERLOAD)),
 ]
 
 _BLOCK = 10_000  # rows per CSV flush
@@ -173,13 +175,13 @@ class _Recorder:
     """Where the loop's blocks go: the CSV stream, the online metrics, and the rows kept
     in memory (all, at most about ``keep_rows`` evenly spaced, or none)."""
 
-    def __init__(self, config: RunConfig, stream: CsvStream | None, keep_rows: int | None,
-                 has_sat: bool) -> None:
+    def __init__(self, config: RunConfig, keep_rows: int | None, has_sat: bool) -> None:
         n, m = config.steps, config.decimation
         total = n // m + 1 + (1 if n % m else 0)
         self.stride = 1 if keep_rows is None else (
             0 if keep_rows <= 0 else max(1, math.ceil(total / keep_rows)))
-        self.total, self.stream, self.has_sat = total, stream, has_sat
+        self.total, self.has_sat = total, has_sat
+        self.stream: CsvStream | None = None
         self.kept: list[np.ndarray] = []
         self.rows = 0  # rows flushed so far
         self.steps = 0  # steps given to the metrics so far
@@ -203,9 +205,18 @@ class _Recorder:
             self.stream.write(rows)
 
     def data(self) -> np.ndarray:
+        """The rows kept in memory."""
         if not self.kept:
             return np.empty((0, len(SIGNALS)))
         return np.concatenate(self.kept)
+
+
+class _Stop(NamedTuple):
+    """How the loop ended: steps taken, status, reason ("" when completed)."""
+
+    steps: int
+    status: RunStatus
+    reason: str
 
 
 def run_cosimulation(
@@ -239,65 +250,51 @@ def run_cosimulation(
     SimulationResult
         A failure part-way (an FMU error status, a diverged plant, a tether overload, a
         stop signal, a failed write) ends the run cleanly: the result holds the rows
-        computed so far, ``metadata["status"]`` is ``"failed"`` or ``"interrupted"`` and
-        ``metadata["stop_reason"]`` says why and when.
+        computed so far, ``info.status`` is failed or interrupted and ``info.stop_reason``
+        says why and when.
 
     Raises
     ------
-    ConfigError, cosim.fmi.instance.FmuError
+    ConfigError, cosim.errors.FmuError
         Errors before the first step (see :func:`check_run`; a parameter the FMU refuses
         when initialization ends). No file is written then.
     """
     plan = check_run(regulator_fmu, plant_fmu, config)
-    meta = {
-        "task": vars(config.task) | {},
-        "duration_s": config.duration,
-        "dt_s": config.dt,
-        "t0_s": config.t0,
-        "coupling": config.coupling,
-        "noise_std_m": config.noise_std,
-        "noise_seed": config.noise_seed,
-        "regulator_fmu": _identity(regulator_fmu, plan.regulator_md),
-        "plant_fmu": _identity(plant_fmu, plan.plant_md),
-        "regulator_parameters": plan.regulator_parameters,
-        "plant_parameters": plan.plant_parameters,
-    }
-    status, reason, steps, wall = "failed", "not started", 0, 0.0
-    with stopping.deferred(), FmuInstance(regulator_fmu, "regulator", plan.regulator_md) as reg, \
-            FmuInstance(plant_fmu, "plant", plan.plant_md) as pl:
+    stop: _Stop | None = None
+    with stopping.deferred(), ExitStack() as stack:
+        reg = stack.enter_context(FmuInstance(regulator_fmu, "regulator", plan.regulator_md))
+        pl = stack.enter_context(FmuInstance(plant_fmu, "plant", plan.plant_md))
         reg.instantiate(config.t0, plan.regulator_parameters)
         pl.instantiate(config.t0, plan.plant_parameters)
-        stream = CsvStream(csv_path, background=True) if csv_path is not None else None
-        rec = _Recorder(config, stream, keep_rows, "saturated" in plan.regulator_optional)
+        rec = _Recorder(config, keep_rows, "saturated" in plan.regulator_optional)
         t_wall = time.perf_counter()
         try:
-            if stream is not None:
-                stream.__enter__()
-            steps, status, reason = _loop(reg, pl, plan, config, rec,
-                                          _progress(config.steps) if progress else None)
-        except OSError as exc:  # the CSV could not be written (disk full, ...)
-            status = "failed"
-            reason = f"{exc.strerror or exc} (at t = {config.t0 + rec.steps * config.dt:.6g} s)"
-            steps = max(rec.steps - 1, 0)
-        finally:
-            wall = time.perf_counter() - t_wall
-            if stream is not None:
-                try:
-                    stream.__exit__(None, None, None)
-                except OSError as exc:
-                    if status == "completed" or reason == "not started":
-                        status, reason = "failed", str(exc)
+            with (CsvStream(csv_path, background=True) if csv_path is not None
+                  else nullcontext()) as stream:
+                rec.stream = stream
+                stop = _loop(reg, pl, _wire(reg, pl, plan), config, rec,
+                             _progress(config.steps) if progress else None)
+        except OSError as exc:  # the CSV could not be opened, written or closed
+            if stop is None:  # raised by the stream's opening or by the loop's writes
+                stop = _Stop(max(rec.steps - 1, 0), RunStatus.FAILED,
+                             f"{exc.strerror or exc} (at t = "
+                             f"{config.t0 + rec.steps * config.dt:.6g} s)")
+            elif stop.status is RunStatus.COMPLETED:  # closing it failed: the file is short
+                stop = _Stop(stop.steps, RunStatus.FAILED, str(exc))
+        wall = time.perf_counter() - t_wall
     signum = stopping.received()
-    t_end = config.t0 + steps * config.dt
-    meta.update(status=status, stop_reason=reason, steps=steps, wall_time_s=wall,
-                t_end_s=t_end,
-                output_interval_s=config.decimation * config.dt,
-                signal=stopping.signal_name(signum) if status == "interrupted" and signum else None)
-    metrics = rec.metrics.finish(steps=steps, wall_time_s=wall,
-                                 ended_at_switch=status == "completed"
-                                 and config.task.ends_segment(t_end))
+    info = RunInfo.of(
+        config, status=stop.status, stop_reason=stop.reason, steps=stop.steps,
+        wall_time_s=wall, regulator_fmu=_identity(regulator_fmu, plan.regulator_md),
+        plant_fmu=_identity(plant_fmu, plan.plant_md),
+        regulator_parameters=plan.regulator_parameters, plant_parameters=plan.plant_parameters,
+        signal=stopping.signal_name(signum) if stop.status is RunStatus.INTERRUPTED and signum
+        else None)
+    metrics = rec.metrics.finish(steps=stop.steps, wall_time_s=wall,
+                                 ended_at_switch=stop.status is RunStatus.COMPLETED
+                                 and config.task.ends_segment(info.t_end_s))
     data = rec.data()
-    return SimulationResult(data=data, n=len(data), metadata=meta, metrics=metrics)
+    return SimulationResult(data=data, n=len(data), info=info, metrics=metrics)
 
 
 def _identity(path: Path, md: ModelDescription) -> dict[str, str]:
@@ -306,72 +303,101 @@ def _identity(path: Path, md: ModelDescription) -> dict[str, str]:
             "model_identifier": md.coSimulation.modelIdentifier, "guid": md.guid}
 
 
-def _loop(reg, pl, plan: RunPlan, config: RunConfig, rec: _Recorder,
-          progress) -> tuple[int, str, str]:
-    """The hot path. Returns (steps done, status, stop reason)."""
+@dataclass(frozen=True)
+class _Wiring:
+    """The value references and value buffers of one run (ctypes arrays), built once.
+
+    Regulator inputs are ``y_g, y`` then the optional ``v, y_g_dot, y_g_ddot`` present
+    (``i_v``, ``i_rate``, ``i_acc`` their positions, or None); its Real outputs ``u`` then
+    the optional ``u_hat, e_i, chi_i``; the plant's state outputs ``y`` (and ``v``,
+    ``F_c``). ``*_vr`` are value-reference arrays, ``*_val`` their value buffers;
+    ``None`` stands for an optional port the FMU lacks. On steps whose row is not kept,
+    the loop reads only ``reg_u_vr`` and ``pl_y_vr``.
+    """
+
+    reg_in: Any
+    reg_in_val: Any
+    i_v: int | None
+    i_rate: int | None
+    i_acc: int | None
+    reg_out: Any
+    reg_out_val: Any
+    reg_u_vr: Any
+    sat_vr: Any
+    sat_val: Any
+    pl_in: Any
+    pl_in_val: Any
+    pl_state_vr: Any
+    pl_state_val: Any
+    pl_y_vr: Any
+    fp_vr: Any
+    fp_val: Any
+    ovl_vr: Any
+    ovl_val: Any
+    reg_slice: Any  # columns of the regulator's Real outputs in a row
+    pl_slice: Any  # columns of the plant's state outputs in a row
+
+
+def _wire(reg: FmuInstance, pl: FmuInstance, plan: RunPlan) -> _Wiring:
+    """Look every wired variable up by name and allocate its buffer."""
     c_double, c_uint, c_int = ctypes.c_double, ctypes.c_uint, ctypes.c_int
     reg_opt, pl_opt = plan.regulator_optional, plan.plant_optional
 
     def vrs(fmu, names):
         return (c_uint * len(names))(*[fmu.vr(x) for x in names])
 
+    def optional(fmu, name, present, ctype):
+        return (vrs(fmu, [name]) if present else None), (ctype * 1)()
+
     col = {name: i for i, name in enumerate(SIGNALS)}
     reg_in_names = ["y_g", "y"] + [x for x in ("v", "y_g_dot", "y_g_ddot") if x in reg_opt]
-    n_in = len(reg_in_names)
     i_v, i_rate, i_acc = (reg_in_names.index(x) if x in reg_in_names else None
                           for x in ("v", "y_g_dot", "y_g_ddot"))
-    reg_in = vrs(reg, reg_in_names)
-    reg_in_val = (c_double * n_in)()
     reg_real = ["u"] + [x for x in ("u_hat", "e_i", "chi_i") if x in reg_opt]
-    reg_out = vrs(reg, reg_real)
-    reg_out_val = (c_double * len(reg_real))()
-    has_sat = "saturated" in reg_opt
-    sat_vr = vrs(reg, ["saturated"]) if has_sat else None
-    sat_val = (c_int * 1)()
-    pl_in = vrs(pl, ["u"])
-    pl_in_val = (c_double * 1)()
     pl_state = ["y"] + [x for x in ("v", "F_c") if x in pl_opt]  # y, v first: see pl_y_vr
-    pl_state_vr = vrs(pl, pl_state)
-    pl_state_val = (c_double * len(pl_state))()
-    has_fp = "F_p" in pl_opt
-    fp_vr = vrs(pl, ["F_p"]) if has_fp else None
-    fp_val = (c_double * 1)()
-    has_ovl = "tether_overload" in pl_opt
-    ovl_vr = vrs(pl, ["tether_overload"]) if has_ovl else None
-    ovl_val = (c_int * 1)()
+    return _Wiring(
+        vrs(reg, reg_in_names), (c_double * len(reg_in_names))(), i_v, i_rate, i_acc,
+        vrs(reg, reg_real), (c_double * len(reg_real))(), vrs(reg, ["u"]),
+        *optional(reg, "saturated", "saturated" in reg_opt, c_int),
+        vrs(pl, ["u"]), (c_double * 1)(),
+        vrs(pl, pl_state), (c_double * len(pl_state))(),
+        vrs(pl, ["y", "v"] if i_v is not None else ["y"]),
+        *optional(pl, "F_p", "F_p" in pl_opt, c_double),
+        *optional(pl, "tether_overload", "tether_overload" in pl_opt, c_int),
+        _as_slice([col[x] for x in reg_real]), _as_slice([col[x] for x in pl_state]))
 
+
+def _loop(reg: FmuInstance, pl: FmuInstance, w: _Wiring, config: RunConfig, rec: _Recorder,
+          progress: Callable[[int], None] | None) -> _Stop:
+    """The hot path: step both FMUs over the whole run, recording into ``rec``."""
+    reg_in, reg_in_val, reg_out, reg_out_val = w.reg_in, w.reg_in_val, w.reg_out, w.reg_out_val
+    pl_in, pl_in_val, pl_state_vr, pl_state_val = w.pl_in, w.pl_in_val, w.pl_state_vr, w.pl_state_val
+    sat_vr, sat_val, fp_vr, fp_val, ovl_vr, ovl_val = (w.sat_vr, w.sat_val, w.fp_vr, w.fp_val,
+                                                       w.ovl_vr, w.ovl_val)
+    reg_u_vr, pl_y_vr, reg_slice, pl_slice = w.reg_u_vr, w.pl_y_vr, w.reg_slice, w.pl_slice
+    i_v, i_rate, i_acc = w.i_v, w.i_rate, w.i_acc
+    n_in, n_reg, n_pl, n_pl_y = len(reg_in), len(reg_out), len(pl_state_vr), len(pl_y_vr)
+    has_sat, has_fp, has_ovl = sat_vr is not None, fp_vr is not None, ovl_vr is not None
     # Views that let one numpy slice assignment copy a whole output array into a row.
     reg_view = np.frombuffer(reg_out_val, dtype=np.float64)
     pl_view = np.frombuffer(pl_state_val, dtype=np.float64)
-    reg_slice = _as_slice([col[x] for x in reg_real])
-    pl_slice = _as_slice([col[x] for x in pl_state])
-
-    r, p = reg.raw, pl.raw
-    r_set, r_get, r_getb, r_step = (r["fmi2SetReal"], r["fmi2GetReal"], r["fmi2GetBoolean"],
-                                    r["fmi2DoStep"])
-    p_set, p_get, p_getb, p_step = (p["fmi2SetReal"], p["fmi2GetReal"], p["fmi2GetBoolean"],
-                                    p["fmi2DoStep"])
-    rc, pc = reg.component, pl.component
-    n_reg, n_pl = len(reg_real), len(pl_state)
+    r_set, r_get, r_getb, r_step, rc = reg.raw
+    p_set, p_get, p_getb, p_step, pc = pl.raw
     task = config.task.function()
     rates = config.task.derivatives()
     noise = MeasurementNoise(config.noise_std, config.noise_seed).sample if config.noise_std else None
-    t0, dt, n = config.t0, config.dt, config.steps
+    t0, dt, n, m = config.t0, config.dt, config.steps, config.decimation
     jacobi = config.coupling == "jacobi"
+    col = {name: i for i, name in enumerate(SIGNALS)}
     c_time, c_yg, c_sat, c_fp, c_ym = (col["time"], col["y_g"], col["saturated"], col["F_p"],
                                        col["y_m"])
-    m = config.decimation
     # One block of rows and of every step's (y_g, y, saturated) for the metrics; both are
     # handed to the recorder every _BLOCK steps, so memory does not grow with duration.
     rows_buf = np.full((_BLOCK // m + 2, len(SIGNALS)), np.nan)
     step_yg, step_y, step_sat = np.empty(_BLOCK), np.empty(_BLOCK), np.zeros(_BLOCK)
     j = i = 0  # rows and steps in the current block
-    # On steps that are not kept (output interval coarser than dt) only the calls the
-    # loop needs are made: u and the saturation flag from the regulator, y from the plant.
-    reg_u_vr = vrs(reg, ["u"])
-    pl_y_vr = vrs(pl, ["y", "v"] if i_v is not None else ["y"])
-    n_pl_y = len(pl_y_vr)
     warn = fmi2Warning
+    failed = RunStatus.FAILED
 
     def fill_inputs(k: int, t: float, y_g: float) -> None:
         """The regulator's input values at step k (measurement noise, optional inputs)."""
@@ -387,8 +413,8 @@ def _loop(reg, pl, plan: RunPlan, config: RunConfig, rec: _Recorder,
                 reg_in_val[i_acc] = acc
     plain = noise is None and n_in == 2  # the LFM path: two inputs, no noise, inlined
 
-    def fail(fmu, what, status):
-        return f"{fmu.failure(what, f'status {status}')}"
+    def fail(k, fmu, what, status="error"):
+        return _Stop(k, failed, fmu.failure(what, f"status {status}"))
 
     def flush():
         nonlocal i, j
@@ -396,17 +422,17 @@ def _loop(reg, pl, plan: RunPlan, config: RunConfig, rec: _Recorder,
         rec.flush(rows_buf[:nj], step_yg[:ni], step_y[:ni], step_sat[:ni])
 
     if p_get(pc, pl_state_vr, n_pl, pl_state_val) > warn:
-        return 0, "failed", fail(pl, "fmi2GetReal", "error")
+        return fail(0, pl, "fmi2GetReal")
     if jacobi:
         fill_inputs(0, t0, task(t0))
         if r_set(rc, reg_in, n_in, reg_in_val) > warn:
-            return 0, "failed", fail(reg, "fmi2SetReal", "error")
+            return fail(0, reg, "fmi2SetReal")
     k = 0
     try:
         for k in range(n + 1):
             if stopping.received() is not None:
-                return k, "interrupted", (f"interrupted by "
-                                          f"{stopping.signal_name(stopping.received())}")
+                return _Stop(k, RunStatus.INTERRUPTED,
+                             f"interrupted by {stopping.signal_name(stopping.received())}")
             t = t0 + k * dt
             keep = k % m == 0 or k == n
             y_g = task(t)
@@ -417,15 +443,15 @@ def _loop(reg, pl, plan: RunPlan, config: RunConfig, rec: _Recorder,
                 else:
                     fill_inputs(k, t, y_g)
                 if r_set(rc, reg_in, n_in, reg_in_val) > warn:
-                    return k, "failed", fail(reg, f"fmi2SetReal at t = {t:.6g} s", "error")
+                    return fail(k, reg, f"fmi2SetReal at t = {t:.6g} s")
             if (r_get(rc, reg_out, n_reg, reg_out_val) if keep
                     else r_get(rc, reg_u_vr, 1, reg_out_val)) > warn:
-                return k, "failed", fail(reg, f"fmi2GetReal at t = {t:.6g} s", "error")
+                return fail(k, reg, f"fmi2GetReal at t = {t:.6g} s")
             if has_sat and r_getb(rc, sat_vr, 1, sat_val) > warn:
-                return k, "failed", fail(reg, f"fmi2GetBoolean at t = {t:.6g} s", "error")
+                return fail(k, reg, f"fmi2GetBoolean at t = {t:.6g} s")
             pl_in_val[0] = reg_out_val[0]
             if p_set(pc, pl_in, 1, pl_in_val) > warn:
-                return k, "failed", fail(pl, f"fmi2SetReal at t = {t:.6g} s", "error")
+                return fail(k, pl, f"fmi2SetReal at t = {t:.6g} s")
             step_yg[i] = y_g
             step_y[i] = pl_state_val[0]
             step_sat[i] = sat_val[0]
@@ -438,7 +464,7 @@ def _loop(reg, pl, plan: RunPlan, config: RunConfig, rec: _Recorder,
                 row[c_sat] = sat_val[0] if has_sat else np.nan
                 if has_fp:
                     if p_get(pc, fp_vr, 1, fp_val) > warn:
-                        return k, "failed", fail(pl, f"fmi2GetReal at t = {t:.6g} s", "error")
+                        return fail(k, pl, f"fmi2GetReal at t = {t:.6g} s")
                     row[c_fp] = fp_val[0]
                 row[reg_slice] = reg_view
                 row[pl_slice] = pl_view
@@ -449,26 +475,26 @@ def _loop(reg, pl, plan: RunPlan, config: RunConfig, rec: _Recorder,
                 if keep:
                     row[c_ym] = reg_in_val[1]
                 if r_set(rc, reg_in, n_in, reg_in_val) > warn:
-                    return k, "failed", fail(reg, f"fmi2SetReal at t = {t:.6g} s", "error")
+                    return fail(k, reg, f"fmi2SetReal at t = {t:.6g} s")
             if k == n:
                 break
             st = p_step(pc, t, dt, 1)
             if st > warn:
                 if has_ovl and p_getb(pc, ovl_vr, 1, ovl_val) <= warn and ovl_val[0]:
-                    return k, "failed", pl.failure(f"fmi2DoStep at t = {t:.6g} s",
-                                                   "tether overload")
-                return k, "failed", fail(pl, f"fmi2DoStep at t = {t:.6g} s", st)
+                    return _Stop(k, failed, pl.failure(f"fmi2DoStep at t = {t:.6g} s",
+                                                       "tether overload"))
+                return fail(k, pl, f"fmi2DoStep at t = {t:.6g} s", st)
             st = r_step(rc, t, dt, 1)
             if st > warn:
-                return k, "failed", fail(reg, f"fmi2DoStep at t = {t:.6g} s", st)
+                return fail(k, reg, f"fmi2DoStep at t = {t:.6g} s", st)
             if ((p_get(pc, pl_state_vr, n_pl, pl_state_val) if (k + 1) % m == 0 or k + 1 == n
                     else p_get(pc, pl_y_vr, n_pl_y, pl_state_val)) > warn):
-                return k, "failed", fail(pl, f"fmi2GetReal at t = {t + dt:.6g} s", "error")
+                return fail(k, pl, f"fmi2GetReal at t = {t + dt:.6g} s")
             if i == _BLOCK:
                 flush()
                 if progress is not None:
                     progress(k)
-        return n, "completed", ""
+        return _Stop(n, RunStatus.COMPLETED, "")
     finally:
         flush()
         if progress is not None:

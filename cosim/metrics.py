@@ -31,8 +31,6 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from cosim.tasks import Task
-
 __all__ = ["Metrics", "MetricsAccumulator", "compute_metrics"]
 
 ERROR_WINDOW = ("after each transient: from each segment's settling instant (|e| within 2 % of "
@@ -275,11 +273,12 @@ def compute_metrics(result) -> Metrics:
     The master computes them while it runs (``result.metrics``); this serves results
     made otherwise, e.g. by the plain reference loop.
     """
-    meta = result.metadata
-    task = meta.get("task", {})
-    acc = MetricsAccumulator(piecewise_constant=task.get("kind", "step") == "step")
+    from cosim.results import RunStatus  # results imports this module
+
+    info = result.info
+    acc = MetricsAccumulator(piecewise_constant=info.task.kind == "step")
     acc.update(result.time, result["y_g"], result["y"], result["saturated"])
     t_end = float(result.time[-1]) if result.n else 0.0
-    ended = Task(**task).ends_segment(t_end) if task else True
-    return acc.finish(steps=int(meta.get("steps", max(result.n - 1, 0))),
-                      wall_time_s=meta.get("wall_time_s"), ended_at_switch=ended)
+    return acc.finish(steps=info.steps, wall_time_s=info.wall_time_s,
+                      ended_at_switch=info.status is RunStatus.COMPLETED
+                      and info.task.ends_segment(t_end))

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from cosim.errors import ConfigError
+
 __all__ = ["MeasurementNoise"]
 
 _BLOCK = 10_000
@@ -19,7 +21,7 @@ class MeasurementNoise:
 
     def __init__(self, std: float, seed: int) -> None:
         if not (std >= 0.0 and np.isfinite(std)):
-            raise ValueError(f"noise standard deviation {std!r} m is invalid: valid is [0, inf)")
+            raise ConfigError(f"noise standard deviation {std!r} m is invalid: valid is [0, inf)")
         self.std = float(std)
         self._rng = np.random.default_rng(seed)
         self._base = 0

@@ -14,13 +14,15 @@ import sys
 import time
 from pathlib import Path
 
+from paramspec import RovError
+
 __all__ = ["FolderBusyError", "OutputFolder"]
 
 _LOCK = ".lock"
 _PART = ".part-"
 
 
-class FolderBusyError(OSError):
+class FolderBusyError(RovError, OSError):
     """Another live process holds the output folder."""
 
 

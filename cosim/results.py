@@ -3,32 +3,118 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+from enum import StrEnum
 from pathlib import Path
-from typing import IO
+from typing import IO, Any
 
 import numpy as np
 
+import plant.signals as plant_sig
+import regulator.signals as reg_sig
+from cosim.config import RunConfig
 from cosim.metrics import Metrics
+from task.signals import Task
 
-__all__ = ["SIGNALS", "CsvStream", "SimulationResult", "json_safe"]
+__all__ = ["SIGNALS", "CsvStream", "RunInfo", "RunStatus", "SimulationResult", "json_safe"]
 
-#: Recorded signals, in CSV column order, with their SI units. ``y`` is the true position,
-#: ``y_m`` the measurement the regulator got (``y`` plus the scenario's noise).
+#: Recorded signals, in CSV column order, with their SI units (from the FMUs'
+#: declarations). ``y`` is the true position, ``y_m`` the measurement the regulator got
+#: (``y`` plus the scenario's noise); ``saturated`` is recorded as 0/1.
 SIGNALS: dict[str, str] = {
     "time": "s",
-    "y_g": "m",
-    "y": "m",
-    "v": "m/s",
-    "u": "1",
-    "u_hat": "1",
-    "e_i": "m.s",
-    "chi_i": "1",
-    "saturated": "1",
-    "F_p": "N",
-    "F_c": "N",
-    "y_m": "m",
+    **{s.name: s.unit for s in (reg_sig.Y_G, plant_sig.Y, plant_sig.V, reg_sig.U,
+                                reg_sig.U_HAT, reg_sig.E_I, reg_sig.CHI_I)},
+    reg_sig.SATURATED.name: "1",
+    **{s.name: s.unit for s in (plant_sig.F_P, plant_sig.F_C)},
+    "y_m": reg_sig.Y.unit,
 }
+
+
+class RunStatus(StrEnum):
+    """How a run ended."""
+
+    COMPLETED = "completed"
+    FAILED = "failed"
+    INTERRUPTED = "interrupted"
+
+
+@dataclass(frozen=True, kw_only=True)
+class RunInfo:
+    """What ran and how it ended (the ``"run"`` object of a run's JSON).
+
+    Attributes
+    ----------
+    task : Task
+        The task signal.
+    duration_s, dt_s, t0_s : float
+        Requested duration, communication step and start time (s).
+    coupling : str
+        Data-exchange order.
+    noise_std_m : float
+        Measurement noise (m).
+    noise_seed : int
+        Its seed.
+    regulator_fmu, plant_fmu : dict or None
+        The FMUs that ran (path, model name, identifier, GUID); None for plain models.
+    regulator_parameters, plant_parameters : dict
+        The overrides set in the FMUs.
+    status : RunStatus
+        Completed, failed or interrupted.
+    stop_reason : str
+        Why and when it stopped early ("" when completed).
+    steps : int
+        Communication steps taken.
+    wall_time_s : float or None
+        Wall time of the stepping loop (s).
+    t_end_s : float
+        Time reached (s).
+    output_interval_s : float
+        Interval of the recorded rows (s).
+    signal : str or None
+        The stop signal's name when interrupted by one.
+    """
+
+    task: Task
+    duration_s: float
+    dt_s: float
+    t0_s: float
+    coupling: str
+    noise_std_m: float
+    noise_seed: int
+    regulator_fmu: dict[str, str] | None = None
+    plant_fmu: dict[str, str] | None = None
+    regulator_parameters: dict[str, Any]
+    plant_parameters: dict[str, Any]
+    status: RunStatus
+    stop_reason: str
+    steps: int
+    wall_time_s: float | None
+    t_end_s: float
+    output_interval_s: float
+    signal: str | None = None
+
+    @classmethod
+    def of(cls, config: RunConfig, *, status: RunStatus, stop_reason: str, steps: int,
+           wall_time_s: float | None, **fmus: Any) -> RunInfo:
+        """The record of a run of ``config`` that took ``steps`` steps and ended so;
+        ``fmus`` are the FMU fields (identities and converted parameters)."""
+        return cls(task=config.task, duration_s=config.duration, dt_s=config.dt,
+                   t0_s=config.t0, coupling=config.coupling, noise_std_m=config.noise_std,
+                   noise_seed=config.noise_seed,
+                   regulator_parameters=fmus.pop("regulator_parameters",
+                                                 dict(config.regulator_parameters)),
+                   plant_parameters=fmus.pop("plant_parameters", dict(config.plant_parameters)),
+                   status=status, stop_reason=stop_reason, steps=steps, wall_time_s=wall_time_s,
+                   t_end_s=config.t0 + steps * config.dt,
+                   output_interval_s=config.decimation * config.dt, **fmus)
+
+    def as_dict(self) -> dict[str, Any]:
+        """The JSON object, keys in declaration order (``task`` as a dict)."""
+        out = {name: getattr(self, name) for name in self.__dataclass_fields__}
+        out["task"] = vars(self.task) | {}
+        out["status"] = str(self.status)
+        return out
 
 
 def json_safe(obj):
@@ -52,8 +138,8 @@ class SimulationResult:
         Rows of recorded samples, one column per :data:`SIGNALS` entry.
     n : int
         Number of valid rows (fewer than ``len(data)`` if the run stopped early).
-    metadata : dict
-        Scenario, coupling, step, status and the reason of an early stop.
+    info : RunInfo
+        What ran, its status and the reason of an early stop.
     metrics : Metrics, optional
         Figures of merit computed by the master from every step (also when ``data``
         keeps fewer rows).
@@ -61,7 +147,7 @@ class SimulationResult:
 
     data: np.ndarray
     n: int
-    metadata: dict = field(default_factory=dict)
+    info: RunInfo
     metrics: Metrics | None = None
 
     @property
@@ -71,6 +157,7 @@ class SimulationResult:
 
     @property
     def units(self) -> dict[str, str]:
+        """Signal name -> SI unit."""
         return dict(SIGNALS)
 
     def __getitem__(self, name: str) -> np.ndarray:
@@ -84,7 +171,7 @@ class SimulationResult:
     @property
     def completed(self) -> bool:
         """Whether the run reached its stop time."""
-        return self.metadata.get("status") == "completed"
+        return self.info.status is RunStatus.COMPLETED
 
     def to_csv(self, path: Path) -> None:
         """Write all valid rows to ``path`` (header row of signal names)."""

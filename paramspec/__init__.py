@@ -11,11 +11,24 @@ import math
 from dataclasses import MISSING, Field, dataclass, field, fields
 from typing import Any
 
-__all__ = ["ParameterError", "Spec", "check_limits", "param", "spec_of", "specs", "validate"]
+__all__ = [
+    "ParameterError", "RovError", "Spec", "check_limits", "param", "spec_of", "specs", "validate",
+]
 
 
-class ParameterError(ValueError):
+class RovError(Exception):
+    """Base of every error this project raises on purpose: bad input, an FMU that cannot
+    be used, a build or a solver that fails. Anything else escaping is a bug.
+
+    It lives here, in the one package every other one (and every FMU) includes, so that
+    the plant's and the regulator's errors belong to the same family as the master's.
+    """
+
+
+class ParameterError(RovError, ValueError):
     """A parameter value outside its valid range.
+
+    The message reads ``"{kind} {name} = {value} {unit} is invalid: valid is {valid}"``.
 
     Attributes
     ----------
@@ -27,10 +40,11 @@ class ParameterError(ValueError):
         The valid range, as text (e.g. ``"(0, inf)"``).
     """
 
-    def __init__(self, name: str, value: Any, valid: str, unit: str = "") -> None:
+    def __init__(self, name: str, value: Any, valid: str, unit: str = "", *,
+                 kind: str = "parameter") -> None:
         self.name, self.value, self.valid, self.unit = name, value, valid, unit
         unit_text = f" {unit}" if unit and unit != "1" else ""
-        super().__init__(f"parameter {name} = {value!r}{unit_text} is invalid: valid is {valid}")
+        super().__init__(f"{kind} {name} = {value!r}{unit_text} is invalid: valid is {valid}")
 
 
 @dataclass(frozen=True)
@@ -133,3 +147,93 @@ def check_limits(obj: Any, lo: str = "u_min", hi: str = "u_max") -> None:
     a, b = getattr(obj, lo), getattr(obj, hi)
     if not a < b:
         raise ParameterError(lo, a, f"(-inf, {hi} = {b:g})")
+
+
+CAUSALITIES = ("input", "output", "parameter")
+TYPES = ("Real", "Integer", "Boolean")
+
+
+@dataclass(frozen=True)
+class Signal:
+    """One FMU variable declared once: read by the slave adapter, the build (units and
+    bounds in the model description), the master (its ports) and the result columns.
+
+    Attributes
+    ----------
+    name : str
+        Variable name.
+    unit : str
+        SI unit of a Real (FMI 2.0 unit name, e.g. ``"m/s2"``); ``""`` for other types.
+    description : str
+        The model description's text.
+    causality : {"input", "output", "parameter"}
+        FMI causality. Parameters declared here are the hand-written ones (an Integer
+        switch); dataclass parameters are declared with :func:`param`.
+    type : {"Real", "Integer", "Boolean"}
+        FMI type.
+    lo, hi : float, optional
+        Declared ``min``/``max`` (closed bounds).
+    """
+
+    name: str
+    unit: str
+    description: str
+    causality: str
+    type: str = "Real"
+    lo: float | None = None
+    hi: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.causality not in CAUSALITIES or self.type not in TYPES:
+            raise ValueError(f"signal {self.name!r}: causality {self.causality!r} / type "
+                             f"{self.type!r} not in {CAUSALITIES} / {TYPES}")
+        if (self.type == "Real") != bool(self.unit):
+            raise ValueError(f"signal {self.name!r}: a Real needs a unit, other types none")
+
+
+@dataclass(frozen=True)
+class SlaveSpec:
+    """Everything an FMU declares: its dataclass parameters and its other variables.
+
+    Attributes
+    ----------
+    parameters : type or None
+        Dataclass whose :func:`param` fields are the FMU's tunable parameters.
+    signals : tuple of Signal
+        The other variables, in registration order (after the parameters).
+    """
+
+    parameters: type | None
+    signals: tuple[Signal, ...]
+
+    def signal(self, name: str) -> Signal:
+        """The declared signal ``name`` (KeyError if none)."""
+        for s in self.signals:
+            if s.name == name:
+                return s
+        raise KeyError(name)
+
+    def units(self) -> dict[str, str]:
+        """Name -> unit of every Real variable, parameters included."""
+        out = {s.name: s.unit for s in self.signals if s.type == "Real"}
+        if self.parameters is not None:
+            out |= {n: spec.unit for n, (spec, _) in specs(self.parameters).items()
+                    if not spec.boolean}
+        return out
+
+    def ranges(self) -> dict[str, tuple[float | None, float | None]]:
+        """Name -> declared (min, max) of every bounded variable; open bounds are left out
+        (FMI's min/max are closed), a finite set of choices gives its extremes."""
+        out = {s.name: (s.lo, s.hi) for s in self.signals if s.lo is not None or s.hi is not None}
+        if self.parameters is not None:
+            for name, (spec, _) in specs(self.parameters).items():
+                lo = None if spec.lo_open else spec.lo
+                hi = None if spec.hi_open else spec.hi
+                if spec.choices is not None:
+                    lo, hi = min(spec.choices), max(spec.choices)
+                if lo is not None or hi is not None:
+                    out[name] = (lo, hi)
+        return out
+
+
+__all__ += ["CAUSALITIES", "TYPES", "Signal", "SlaveSpec"]

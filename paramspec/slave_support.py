@@ -14,13 +14,13 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
+from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real
 from pythonfmu.enums import Fmi2Status
 from pythonfmu.variables import Boolean
 
-from paramspec import ParameterError, specs
+from paramspec import ParameterError, Signal, SlaveSpec, specs
 
-__all__ = ["AccessTables", "check_step", "register_parameters"]
+__all__ = ["AccessTables", "check_step", "register_parameters", "register_signals"]
 
 
 def _add_build_site_packages() -> None:
@@ -59,6 +59,31 @@ def register_parameters(slave: Fmi2Slave, params_cls: type) -> list[str]:
         )
         names.append(name)
     return names
+
+
+_KINDS = {"Real": Real, "Integer": Integer, "Boolean": Boolean}
+
+
+def register_signals(slave: Fmi2Slave, signals: tuple[Signal, ...], getter) -> None:
+    """Register each declared signal, in order, as the slave's variable.
+
+    Inputs get an attribute holding 0 (pythonfmu's setter writes it); outputs read
+    ``getter(name)()``; parameters (fixed) read the attribute the slave has already set
+    to its default. Boolean and Integer outputs are discrete.
+    """
+    for s in signals:
+        kind = _KINDS[s.type]
+        if s.causality == "output":
+            extra = {} if s.type == "Real" else {"variability": Fmi2Variability.discrete}
+            var = kind(s.name, causality=Fmi2Causality.output, description=s.description,
+                       getter=getter(s.name), **extra)
+        elif s.causality == "input":
+            setattr(slave, s.name, {"Real": 0.0, "Integer": 0, "Boolean": False}[s.type])
+            var = kind(s.name, causality=Fmi2Causality.input, description=s.description)
+        else:
+            var = kind(s.name, causality=Fmi2Causality.parameter,
+                       variability=Fmi2Variability.fixed, description=s.description)
+        slave.register_variable(var)
 
 
 def params_from(slave: Fmi2Slave, params_cls: type) -> Any:
@@ -199,34 +224,25 @@ def log_error(slave: Fmi2Slave, message: str) -> None:
 __all__ += ["ParameterError", "fast_access", "log_error", "params_from"]
 
 
-def regulator_adapter(law_cls: type, params_cls: type, inputs: dict[str, str],
-                      outputs: dict[str, str], flag: tuple[str, str] | None = None):
+def regulator_adapter(law_cls: type, spec: SlaveSpec):
     """Class decorator: make a slave the FMI shell of a discrete regulator.
 
     The regulator object (``law_cls(params)``) provides ``evaluate(*inputs)``, an
     ``advance()`` of one period ``T_delta`` and attributes named like the outputs. The
-    slave gets: the parameters of ``params_cls``; Real ``inputs`` and ``outputs`` (name ->
-    description); an optional Boolean output ``flag = (name, description)``; outputs valid
-    after initialization and before the first step (recomputed when an input is set); a
+    slave gets: the parameters of ``spec.parameters``; the variables ``spec.signals`` (Real
+    inputs, in the order ``evaluate`` takes them, and outputs); outputs valid after
+    initialization and before the first step (recomputed when an input is set); a
     ``doStep`` of ``n T_delta`` that runs ``n`` periods with the inputs held; and FMI
     errors with a log message for bad parameters, non-finite inputs and misuse.
     """
-    names = tuple(inputs)
+    params_cls = spec.parameters
+    names = tuple(s.name for s in spec.signals if s.causality == "input")
     read_inputs = operator.attrgetter(*names)  # a tuple, built in C: set_real is hot
 
     def setup(self) -> None:
         register_parameters(self, params_cls)
-        for name, text in inputs.items():
-            setattr(self, name, 0.0)
-            self.register_variable(Real(name, causality=Fmi2Causality.input, description=text))
         self._law = law_cls(params_cls())
-        for name, text in outputs.items():
-            self.register_variable(Real(name, causality=Fmi2Causality.output, description=text,
-                                        getter=(lambda n=name: getattr(self._law, n))))
-        if flag is not None:
-            self.register_variable(Boolean(
-                flag[0], causality=Fmi2Causality.output, variability=Fmi2Variability.discrete,
-                description=flag[1], getter=lambda: getattr(self._law, flag[0])))
+        register_signals(self, spec.signals, lambda n: (lambda: getattr(self._law, n)))
         self._tables = AccessTables(self)
         self._initialized = False
         self._failed = None  # message of the error that stops this instance

@@ -13,10 +13,10 @@ The module's file name is unique to this FMU (see slave_regulator.py).
 
 import math
 
-from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
+from pythonfmu import Fmi2Slave
 from pythonfmu.enums import Fmi2Status
-from pythonfmu.variables import Boolean
 
+from paramspec import SlaveSpec
 from paramspec import slave_support as support
 from paramspec.slave_support import (
     AccessTables,
@@ -24,10 +24,14 @@ from paramspec.slave_support import (
     log_error,
     params_from,
     register_parameters,
+    register_signals,
 )
 from plant.rov import RovModel, RovParameters
+from plant.signals import SIGNALS
+from plant.tether import TetherSolveError
 
-UNITS = {"u": "1", "y": "m", "v": "m/s", "a": "m/s2", "F_p": "N", "F_h": "N", "F_c": "N"}
+#: What the FMU declares; read by the adapter and by the build.
+SLAVE = SlaveSpec(RovParameters, SIGNALS)
 
 
 @support.fast_access
@@ -41,28 +45,8 @@ class RovPlant(Fmi2Slave):
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         register_parameters(self, RovParameters)
-        self.u = 0.0
-        self.register_variable(Real("u", causality=Fmi2Causality.input,
-                                    description="control signal, [-1, 1]"))
         self._model = None
-        for name, text in (
-            ("y", "vertical position relative to the vessel, positive up"),
-            ("v", "vertical speed, positive up"),
-            ("a", "vertical acceleration"),
-            ("F_p", "propulsion force (vertical, positive up)"),
-            ("F_h", "hydrodynamic drag of the body"),
-            ("F_c", "tether force on the ROV (vertical, positive up)"),
-        ):
-            self.register_variable(Real(
-                name, causality=Fmi2Causality.output, description=text,
-                getter=(lambda n=name: self._output(n)),
-            ))
-        self.register_variable(Boolean(
-            "tether_overload", causality=Fmi2Causality.output,
-            variability=Fmi2Variability.discrete,
-            description="tether force beyond F_break (emergency)",
-            getter=lambda: self._model is not None and self._model.overload,
-        ))
+        register_signals(self, SLAVE.signals, lambda n: (lambda: self._output(n)))
         self._tables = AccessTables(self)
         self._failed = None
         self._initialized = False
@@ -70,14 +54,14 @@ class RovPlant(Fmi2Slave):
 
     def _output(self, name):
         if self._model is None:
-            # Before initialization ends: the state is the initial one and forces are unknown.
-            return {"y": self.y0, "v": self.v0}.get(name, 0.0)
-        return getattr(self._model, name)
+            # Before initialization ends: the state is the initial one, forces are unknown.
+            return {"y": self.y0, "v": self.v0, "tether_overload": False}.get(name, 0.0)
+        return getattr(self._model, name if name != "tether_overload" else "overload")
 
     def exit_initialization_mode(self):
         try:
             self._model = RovModel(params_from(self, RovParameters))
-        except (ParameterError, RuntimeError) as exc:
+        except (ParameterError, TetherSolveError) as exc:
             self._failed = str(exc)
             log_error(self, self._failed)
             return
@@ -123,6 +107,3 @@ class RovPlant(Fmi2Slave):
         if self._initialized:
             self._set_u(self.u)
 
-
-PARAMETERS = RovParameters
-RANGES = {"u": (-1.0, 1.0)}

@@ -25,7 +25,13 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-__all__ = ["TetherConfig", "TetherSolution", "TetherTable", "solve_tether"]
+from paramspec import RovError
+
+__all__ = ["TetherConfig", "TetherSolution", "TetherSolveError", "TetherTable", "solve_tether"]
+
+
+class TetherSolveError(RovError, RuntimeError):
+    """The tether's boundary problem did not converge at some depth."""
 
 
 @dataclass(frozen=True)
@@ -96,7 +102,7 @@ def solve_tether(
 
     Raises
     ------
-    RuntimeError
+    TetherSolveError
         If the shooting does not converge.
     """
     from scipy.optimize import root
@@ -113,7 +119,7 @@ def solve_tether(
     end = _shoot(cfg, rhs, res.x[0], res.x[1])
     err = math.hypot(end[2] - cfg.x_c, end[3] + depth)
     if not res.success and err > 1e-6:
-        raise RuntimeError(
+        raise TetherSolveError(
             f"tether equilibrium at depth {depth:g} m did not converge (miss {err:.3g} m)"
         )
     T, th = float(end[0]), float(end[1])
@@ -173,7 +179,7 @@ class TetherTable:
 
         Raises
         ------
-        RuntimeError
+        TetherSolveError
             If a node deeper than ``d_shallowest_fallback`` does not converge.
         """
         from scipy.optimize import brentq
@@ -197,7 +203,7 @@ class TetherTable:
             d = ds_nodes[i]
             try:
                 sol = _continue_to(cfg, d, sols.get(i + 1), guess)
-            except RuntimeError:
+            except TetherSolveError:
                 if d > d_shallowest_fallback:
                     raise
                 # Very slack shallow states can defeat the shooting; the table then starts
@@ -236,7 +242,7 @@ def _continue_to(cfg: TetherConfig, depth: float, prev: TetherSolution | None,
     """Solve at ``depth``; on failure, walk there from ``prev`` in smaller steps."""
     try:
         return solve_tether(cfg, depth, guess)
-    except RuntimeError:
+    except TetherSolveError:
         if prev is None:
             raise
     sol = prev

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from paramspec import check_limits, param, validate
+from paramspec import ParameterError, check_limits, param, validate
 
 __all__ = ["PidParameters", "PidRegulator", "tune_pid"]
 
@@ -44,8 +44,9 @@ def tune_pid(b: float, T_c: float, N: float = 10.0) -> dict[str, float]:
     dict
         ``K_p`` (1/m), ``K_i`` (1/(m s)), ``K_d`` (s/m), ``T_f`` (s).
     """
-    if not (b > 0 and T_c > 0 and N > 0):
-        raise ValueError(f"tune_pid needs b, T_c, N > 0 (got b = {b}, T_c = {T_c}, N = {N})")
+    for name, x in (("b", b), ("T_c", T_c), ("N", N)):
+        if not x > 0:
+            raise ParameterError(name, x, "(0, inf)", kind="tune_pid argument")
     w = 1.0 / T_c
     K_p, K_i, K_d = 3.0 * w * w / b, w ** 3 / b, 3.0 * w / b
     return {"K_p": K_p, "K_i": K_i, "K_d": K_d, "T_f": K_d / K_p / N}

@@ -7,25 +7,24 @@ connected, right for a piecewise-constant task). A thin shell over
 :class:`regulator.inverse.InverseDynamics`; the module's file name is unique to this FMU.
 """
 
+from dataclasses import replace
+
 from pythonfmu import Fmi2Slave
 
+from paramspec import SlaveSpec
 from paramspec.slave_support import regulator_adapter
 from regulator.inverse import InverseDynamics as Controller
 from regulator.inverse import InverseParameters
+from regulator.signals import A_D, SATURATED, U_HAT, Y_G, Y_G_DDOT, Y_G_DOT, E, U, V, Y
 
-INPUTS = {"y_g": "task (set-point) of the controlled variable",
-          "y": "measured controlled variable",
-          "v": "measured speed of the controlled variable, y'",
-          "y_g_dot": "rate of the task, y_g'",
-          "y_g_ddot": "acceleration of the task, y_g''"}
-OUTPUTS = {"u": "limited control signal", "u_hat": "unlimited control signal (model inverse)",
-           "e": "control error y_g - y", "a_d": "desired acceleration of the reference model"}
-UNITS = {"y_g": "m", "y": "m", "v": "m/s", "y_g_dot": "m/s", "y_g_ddot": "m/s2", "u": "1",
-         "u_hat": "1", "e": "m", "a_d": "m/s2"}
+SLAVE = SlaveSpec(InverseParameters, (
+    Y_G, Y, V, Y_G_DOT, Y_G_DDOT, U,
+    replace(U_HAT, description=f"{U_HAT.description} (model inverse)"), E, A_D,
+    replace(SATURATED, description="saturation flag: the model inverse is outside "
+                                   "[u_min, u_max]")))
 
 
-@regulator_adapter(Controller, InverseParameters, INPUTS, OUTPUTS, flag=(
-    "saturated", "saturation flag: the model inverse is outside [u_min, u_max]"))
+@regulator_adapter(Controller, SLAVE)
 class InverseDynamics(Fmi2Slave):
     author = "rov-lfm-cosim"
     description = ("Baseline depth regulator: classical inverse dynamics u_opt on the nominal "
@@ -35,6 +34,3 @@ class InverseDynamics(Fmi2Slave):
         super().__init__(**kwargs)
         self._setup_regulator()
 
-
-PARAMETERS = InverseParameters
-RANGES: dict[str, tuple[float, float]] = {}

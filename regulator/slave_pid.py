@@ -7,18 +7,16 @@ saturation flag), so a master swaps one for the other by file name. A thin shell
 
 from pythonfmu import Fmi2Slave
 
+from paramspec import SlaveSpec
 from paramspec.slave_support import regulator_adapter
 from regulator.pid import PidParameters, PidRegulator
+from regulator.signals import E_I, U_HAT, Y_G, E, U, Y, saturation_flag
 
-INPUTS = {"y_g": "task (set-point) of the controlled variable",
-          "y": "measured controlled variable"}
-OUTPUTS = {"u": "limited control signal", "u_hat": "unlimited control signal",
-           "e": "control error y_g - y", "e_i": "integral of the control error"}
-UNITS = {"y_g": "m", "y": "m", "u": "1", "u_hat": "1", "e": "m", "e_i": "m.s"}
+SLAVE = SlaveSpec(PidParameters, (Y_G, Y, U, U_HAT, E, E_I,
+                                  saturation_flag("the integral holds")))
 
 
-@regulator_adapter(PidRegulator, PidParameters, INPUTS, OUTPUTS, flag=(
-    "saturated", "saturation flag: u_hat outside [u_min, u_max], the integral holds"))
+@regulator_adapter(PidRegulator, SLAVE)
 class PidRegulator(Fmi2Slave):
     author = "rov-lfm-cosim"
     description = ("Baseline depth regulator: PID with derivative on the filtered measurement "
@@ -28,6 +26,3 @@ class PidRegulator(Fmi2Slave):
         super().__init__(**kwargs)
         self._setup_regulator()
 
-
-PARAMETERS = PidParameters
-RANGES: dict[str, tuple[float, float]] = {}

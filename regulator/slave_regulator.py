@@ -14,27 +14,17 @@ slave scripts share a name in one process.
 
 from pythonfmu import Fmi2Slave
 
+from paramspec import SlaveSpec
 from paramspec.slave_support import regulator_adapter
 from regulator.law import LfmParameters, LfmRegulator
+from regulator.signals import CHI_I, E_I, U_HAT, U_HOLD, Y_G, E, U, Y, saturation_flag
 
-INPUTS = {"y_g": "task (set-point) of the controlled variable",
-          "y": "measured controlled variable"}
-OUTPUTS = {
-    "u": "limited control signal",
-    "u_hat": "unlimited control signal",
-    "e": "control error y_g - y",
-    "e_i": "integral of the control error",
-    "chi_i": "integral of chi",
-    "u_hold": "mean of u over the unsaturated time (exit_prediction's held-effort guess)",
-}
-
-#: Units of the non-parameter variables (parameters take theirs from LfmParameters).
-UNITS = {"y_g": "m", "y": "m", "u": "1", "u_hat": "1", "e": "m", "e_i": "m.s", "chi_i": "1",
-         "u_hold": "1"}
+#: What the FMU declares; read by the adapter and by the build.
+SLAVE = SlaveSpec(LfmParameters, (Y_G, Y, U, U_HAT, E, E_I, CHI_I, U_HOLD,
+                                  saturation_flag("integrators hold")))
 
 
-@regulator_adapter(LfmRegulator, LfmParameters, INPUTS, OUTPUTS, flag=(
-    "saturated", "saturation flag: u_hat outside [u_min, u_max], integrators hold"))
+@regulator_adapter(LfmRegulator, SLAVE)
 class Regulator(Fmi2Slave):
     author = "rov-lfm-cosim"
     description = (
@@ -46,7 +36,3 @@ class Regulator(Fmi2Slave):
         super().__init__(**kwargs)
         self._setup_regulator()
 
-
-#: Read by the build step to complete the model description (units, ranges).
-PARAMETERS = LfmParameters
-RANGES: dict[str, tuple[float, float]] = {}

@@ -15,6 +15,8 @@ import math
 from collections.abc import Callable, Iterable
 from dataclasses import asdict, dataclass
 
+from paramspec import ParameterError, RovError
+
 __all__ = [
     "DEFAULT_U_GRID",
     "DEFAULT_V_GRID",
@@ -36,7 +38,7 @@ DEFAULT_U_GRID: tuple[float, ...] = tuple(_grid(-1.0, -0.1, 46) + _grid(0.1, 1.0
 DEFAULT_V_GRID: tuple[float, ...] = tuple(_grid(-1.0, 1.0, 41))
 
 
-class InfeasibleTuningError(ValueError):
+class InfeasibleTuningError(RovError, ValueError):
     """Criterion (13) has no solution, or the rule of signs (3) cannot be met."""
 
 
@@ -91,8 +93,13 @@ class TuningResult:
 
 def _positive(name: str, value: float) -> float:
     if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
-        raise ValueError(f"{name} = {value!r} is invalid: valid is (0, inf)")
+        raise ParameterError(name, value, "(0, inf)")
     return float(value)
+
+
+def _quotient(a: float, b: float) -> float:
+    """``a / b``, infinite when ``b`` underflowed to zero (inputs far apart in magnitude)."""
+    return a / b if b != 0.0 else math.inf
 
 
 def _round_up(x: float, digits: int = 3) -> float:
@@ -142,7 +149,7 @@ def tune(
     """
     a_lo, a_hi = (float(a) for a in alpha2)
     if not (math.isfinite(a_lo) and math.isfinite(a_hi)) or a_lo == 0.0 or a_hi == 0.0:
-        raise ValueError(f"alpha2 = {alpha2!r} is invalid: valid are two finite non-zero values")
+        raise ParameterError("alpha2", alpha2, "two finite non-zero values", "s^2/m")
     if (a_lo > 0) != (a_hi > 0):
         raise InfeasibleTuningError(
             f"alpha2 changes sign over the domain ({a_lo:g} .. {a_hi:g} s^2/m): the rule of "
@@ -156,8 +163,12 @@ def tune(
     T_delta = _positive("T_delta", T_delta)
     zeta = _positive("zeta", zeta)
 
-    k_min = c * c * amax / (T_r * T_r)
-    k_max = amin / (n * n * T_delta * T_delta)
+    k_min = _quotient(c * c * amax, T_r * T_r)
+    k_max = _quotient(amin, n * n * T_delta * T_delta)
+    for name, value in (("k_min", k_min), ("k_max", k_max)):
+        if not (math.isfinite(value) and value > 0):
+            raise ParameterError(name, value, "(0, inf): change T_r, c, n or T_delta by fewer "
+                                 "orders of magnitude", "1/m", kind="criterion (13) bound")
     if k_min > k_max:
         # What would restore k_min <= k_max, one input at a time.
         dt_fix = math.sqrt(amin / (n * n * k_min))
@@ -232,7 +243,7 @@ def alpha2_range_from_map(
             if largest is None or abs(a) > abs(largest):
                 largest = a
     if smallest is None or largest is None:
-        raise ValueError("empty sampling grid")
+        raise ParameterError("sampling grid", "empty", "at least one (u, v) point", kind="tuning")
     return smallest, largest
 
 

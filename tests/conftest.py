@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from cosim.build import SSP_NAME, build_all
+from cosim.fmi.build import SSP_NAME, build_all
 
 
 @pytest.fixture(scope="session")

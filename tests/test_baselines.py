@@ -9,12 +9,12 @@ from scipy.optimize import brentq
 
 from cosim.config import RunConfig
 from cosim.plainloop import run_plain
-from cosim.tasks import Task
 from paramspec import ParameterError
 from plant.propulsion import Thruster
 from plant.rov import RovModel, RovParameters
 from regulator.inverse import InverseDynamics, InverseParameters
 from regulator.pid import PidParameters, PidRegulator, tune_pid
+from task.signals import Task
 
 
 def _hover(model: RovModel) -> float:

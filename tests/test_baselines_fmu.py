@@ -8,8 +8,8 @@ import pytest
 from cosim.config import RunConfig
 from cosim.master import run_cosimulation
 from cosim.plainloop import run_plain
-from cosim.regulators import REGULATORS
-from cosim.tasks import Task
+from cosim.study.regulators import REGULATORS
+from task.signals import Task
 
 
 @pytest.mark.parametrize("name", ["lfm-exit", "pid", "inverse"])

@@ -13,7 +13,7 @@ from fmpy import extract, read_model_description
 
 from cosim.config import RunConfig
 from cosim.master import run_cosimulation
-from cosim.tasks import Task
+from task.signals import Task
 
 HOST = Path(__file__).parent / "c_host" / "cosim_host.c"
 

@@ -11,7 +11,7 @@ from cosim.fmi.instance import FmuError, InterfaceError
 from cosim.master import run_cosimulation
 from cosim.metrics import compute_metrics
 from cosim.plainloop import run_plain
-from cosim.tasks import Task
+from task.signals import Task
 
 
 @pytest.fixture(scope="module")
@@ -101,11 +101,11 @@ def test_failure_part_way_keeps_the_rows(regulator_fmu, plant_fmu, tmp_path):
     csv = tmp_path / "out.csv"
     cfg = RunConfig(task=Task.paper("step"), duration=40.0, plant_parameters={"F_break": 60.0})
     res = run_cosimulation(regulator_fmu, plant_fmu, cfg, csv_path=csv, progress=False)
-    assert res.metadata["status"] == "failed"
-    assert "tether overload" in res.metadata["stop_reason"]
-    assert 25.0 < res.metadata["t_end_s"] < 40.0
+    assert res.info.status == "failed"
+    assert "tether overload" in res.info.stop_reason
+    assert 25.0 < res.info.t_end_s < 40.0
     rows = np.loadtxt(csv, delimiter=",", skiprows=1)
-    assert len(rows) == res.n and rows[-1, 0] == pytest.approx(res.metadata["t_end_s"])
+    assert len(rows) == res.n and rows[-1, 0] == pytest.approx(res.info.t_end_s)
     assert np.array_equal(rows, res.data[: res.n])
 
 
@@ -121,7 +121,7 @@ def test_output_interval_keeps_every_nth_sample_exactly(regulator_fmu, plant_fmu
     coarse = run_cosimulation(regulator_fmu, plant_fmu,
                               RunConfig(task=Task.paper("step"), duration=6.0,
                                         output_interval=0.05), progress=False)
-    assert coarse.n == 121 and coarse.metadata["steps"] == 6000
+    assert coarse.n == 121 and coarse.info.steps == 6000
     assert np.array_equal(coarse.data[: coarse.n], full.data[::50])
     with pytest.raises(ValueError, match="output interval"):
         RunConfig(output_interval=0.0015).validate()

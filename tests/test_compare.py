@@ -7,9 +7,9 @@ import json
 import subprocess
 import sys
 
-from cosim.regulators import REGULATORS
-from cosim.scenarios import SCENARIOS
 from cosim.study.compare import DOCS_BEGIN, DOCS_END
+from cosim.study.regulators import REGULATORS
+from cosim.study.scenarios import SCENARIOS
 
 
 def _cli(*args, fmu_dir):

@@ -9,7 +9,7 @@ import zipfile
 import pytest
 from fmpy import read_model_description
 
-from cosim.build import SOURCE_HASH_ENTRY, SOURCES, build_fmu, fmu_is_current
+from cosim.fmi.build import SOURCE_HASH_ENTRY, SOURCES, build_fmu, fmu_is_current
 from cosim.fmi.validate import validate_fmu_file
 
 FMUS = ["Regulator", "PidRegulator", "InverseDynamics", "RovPlant", "Task"]
@@ -38,6 +38,46 @@ def test_model_description_is_complete(fmu_dir, name):
     assert cs.canGetAndSetFMUstate is False and cs.canSerializeFMUstate is False
     assert cs.needsExecutionTool is True  # a Python interpreter
     assert md.guid.startswith("{") and md.generationDateAndTime is None
+
+
+#: The top-level packages each FMU bundles under resources/ (its slave script aside;
+#: pythonfmu's builder adds its own package to every FMU).
+BUNDLES = {
+    "Regulator": {"regulator", "paramspec"},
+    "PidRegulator": {"regulator", "paramspec"},
+    "InverseDynamics": {"regulator", "plant", "paramspec"},
+    "RovPlant": {"plant", "paramspec"},
+    "Task": {"task", "paramspec"},
+}
+
+
+@pytest.mark.parametrize("name", FMUS)
+def test_each_fmu_bundles_only_its_own_packages(fmu_dir, name):
+    with zipfile.ZipFile(fmu_dir / f"{name}.fmu") as z:
+        packages = {n.split("/")[1] for n in z.namelist()
+                    if n.startswith("resources/") and n.count("/") >= 2}
+    assert packages == BUNDLES[name] | {"pythonfmu"}
+    assert "cosim" not in packages  # the master, the CLI, fmpy's side: never in an FMU
+
+
+@pytest.mark.parametrize("name", FMUS)
+def test_model_description_says_what_the_slave_declares(fmu_dir, name):
+    """Every declared signal is in the FMU as declared: type, causality, unit, bounds."""
+    import importlib
+
+    spec = importlib.import_module(SOURCES[name].module).SLAVE
+    md = read_model_description(str(fmu_dir / f"{name}.fmu"))
+    variables = {v.name: v for v in md.modelVariables}
+    for s in spec.signals:
+        v = variables[s.name]
+        assert (v.type, v.causality, v.description) == (s.type, s.causality, s.description)
+        if s.type == "Real":
+            assert v.unit == s.unit
+        for bound, declared in (("min", s.lo), ("max", s.hi)):
+            got = getattr(v, bound)
+            assert (got is None) == (declared is None), (s.name, bound)
+            if declared is not None:
+                assert float(got) == declared
 
 
 def test_builds_are_reproducible_and_stale_builds_are_detected(fmu_dir, tmp_path):

@@ -11,7 +11,7 @@ import numpy as np
 
 from cosim.config import RunConfig
 from cosim.master import run_cosimulation
-from cosim.tasks import Task
+from task.signals import Task
 
 
 def _rss_mb() -> float:

@@ -8,8 +8,8 @@ from reference_metrics import reference_metrics
 from cosim.config import RunConfig
 from cosim.master import run_cosimulation
 from cosim.metrics import MetricsAccumulator
-from cosim.scenarios import SCENARIOS
-from cosim.tasks import Task
+from cosim.study.scenarios import SCENARIOS
+from task.signals import Task
 
 KEYS = ("overshoot_m", "settling_time_s", "rms_error_m", "max_abs_error_m",
         "saturation_fraction", "segment_end_errors_m")

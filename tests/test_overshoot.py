@@ -13,7 +13,7 @@ from reference_metrics import segments
 
 from cosim.master import run_cosimulation
 from cosim.metrics import compute_metrics
-from cosim.scenarios import SCENARIOS
+from cosim.study.scenarios import SCENARIOS
 
 
 def _peak_past_task(result) -> float:

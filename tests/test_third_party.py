@@ -13,7 +13,7 @@ from fmpy import read_model_description
 
 from cosim.config import RunConfig
 from cosim.master import run_cosimulation
-from cosim.tasks import Task
+from task.signals import Task
 
 STEPS = 100_000  # the paper's 100 s at 1 ms
 

@@ -1,4 +1,5 @@
-"""Loading and checking FMUs with fmpy: safe extraction, instances, compliance checks.
+"""The FMI side: building the FMUs (pythonfmu, the C shim, the SSP file), loading and
+checking them with fmpy (safe extraction, instances, compliance checks).
 
-Nothing here is bundled into an FMU.
+Needs fmpy, gcc and lxml; nothing here is bundled into an FMU.
 """

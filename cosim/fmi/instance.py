@@ -7,12 +7,14 @@ calls the ctypes function pointers of the FMU binary directly with preallocated 
 
 from __future__ import annotations
 
+import logging
 import os
 import shutil
 import tempfile
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any, NamedTuple
 
 from fmpy import calloc, free, read_model_description
 from fmpy.fmi2 import (
@@ -24,6 +26,8 @@ from fmpy.fmi2 import (
 )
 from fmpy.model_description import ModelDescription
 
+from cosim.errors import FmuError, InterfaceError
+
 __all__ = [
     "MAX_FMU_BYTES",
     "MAX_FMU_MEMBERS",
@@ -31,6 +35,7 @@ __all__ = [
     "FmuInstance",
     "InterfaceError",
     "Port",
+    "RawCalls",
     "check_ports",
     "describe",
     "extract_safely",
@@ -38,14 +43,7 @@ __all__ = [
 ]
 
 _STATUS = {0: "OK", 1: "Warning", 2: "Discard", 3: "Error", 4: "Fatal", 5: "Pending"}
-
-
-class FmuError(RuntimeError):
-    """An FMU could not be loaded or an FMI call failed (message includes the FMU's log)."""
-
-
-class InterfaceError(FmuError):
-    """An FMU lacks a variable the master wires, or has it with the wrong type or causality."""
+_log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -56,6 +54,25 @@ class Port:
     type: str  # "Real" or "Boolean"
     causality: str  # "input" or "output"
     required: bool = True
+
+    @classmethod
+    def of(cls, signal, required: bool = True) -> Port:
+        """The port of a declared :class:`paramspec.Signal`."""
+        return cls(signal.name, signal.type, signal.causality, required)
+
+
+class RawCalls(NamedTuple):
+    """The FMI functions a hot loop calls, as the binary's ctypes function pointers
+    (fmpy's pinned ``FMU2Slave._functions``), and the component they take first.
+
+    Each returns the fmi2Status as an int: compare it with ``fmpy.fmi2.fmi2Warning``.
+    """
+
+    set_real: Any
+    get_real: Any
+    get_boolean: Any
+    do_step: Any
+    component: Any
 
 
 #: Caps on what one FMU may unpack (total bytes, member count); ours are well under 1 MB.
@@ -265,8 +282,9 @@ class FmuInstance:
                 self._call(lambda n=n, v=v: slave.setString([self.vr(n)], [str(v)]), "fmi2SetString")
         self._call(slave.exitInitializationMode, "fmi2ExitInitializationMode")
         self._initialized = True
-        self.raw = slave._functions
-        self.component = slave.component
+        f = slave._functions
+        self.raw = RawCalls(f["fmi2SetReal"], f["fmi2GetReal"], f["fmi2GetBoolean"],
+                            f["fmi2DoStep"], slave.component)
 
     def _on_log(self, env, instance, status, category, message) -> None:
         text = message.decode("utf-8", "replace").replace("%%", "%") if message else ""
@@ -292,6 +310,11 @@ class FmuInstance:
 
     # -- tear-down ------------------------------------------------------------------------
     def close(self) -> None:
+        """Terminate (if initialized), free the instance, remove the extraction folder.
+
+        A failed ``fmi2Terminate`` does not stop the rest: it is added to :attr:`log`
+        and logged as a warning (the run's own outcome is already decided).
+        """
         slave, self._slave = self._slave, None
         try:
             if slave is not None:
@@ -301,8 +324,10 @@ class FmuInstance:
                     if self._initialized:
                         try:
                             slave.terminate()
-                        except Exception:
-                            pass
+                        except Exception as exc:  # fmpy raises plain Exceptions
+                            self.log.append(f"[Error] fmi2Terminate failed: {exc}")
+                            _log.warning("%s (%s): fmi2Terminate failed: %s", self.name,
+                                         self.path.name, exc)
                     slave.freeInstance()
         finally:
             shutil.rmtree(self._dir, ignore_errors=True)

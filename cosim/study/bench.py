@@ -24,7 +24,8 @@ import resource
 import statistics
 import tempfile
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import ExitStack, contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -34,30 +35,34 @@ from cosim.fmi.instance import FmuInstance
 from cosim.master import run_cosimulation
 from cosim.plainloop import run_plain
 from cosim.results import SIGNALS
-from cosim.tasks import Task
+from paramspec import RovError
+from task.signals import Task
 
 __all__ = ["DRIVERS", "DriverError", "run_benchmark"]
 
 DRIVERS = ("plain", "floor-min", "floor-master", "master", "master-10ms", "ecospy", "libcosimpy")
 
 
-class DriverError(RuntimeError):
-    """A driver cannot run here (its package is missing or cannot load its library)."""
+class DriverError(RovError, RuntimeError):
+    """A driver cannot run here (its package is missing or cannot load its library), or
+    its run failed."""
 
 
-def _raw_pair(reg_path: Path, plant_path: Path):
-    reg = FmuInstance(reg_path, "regulator")
-    pl = FmuInstance(plant_path, "plant")
-    reg.instantiate(0.0, {})
-    pl.instantiate(0.0, {})
-    return reg, pl
+@contextmanager
+def _raw_pair(reg_path: Path, plant_path: Path) -> Iterator[tuple[FmuInstance, FmuInstance]]:
+    """Both FMUs instantiated; both closed on exit, also when the second fails to load."""
+    with ExitStack() as stack:
+        reg = stack.enter_context(FmuInstance(reg_path, "regulator"))
+        pl = stack.enter_context(FmuInstance(plant_path, "plant"))
+        reg.instantiate(0.0, {})
+        pl.instantiate(0.0, {})
+        yield reg, pl
 
 
 def _floor(reg_path: Path, plant_path: Path, n: int, y_g: list[float], full: bool) -> float:
     """Raw ctypes loop; ``full`` makes the master's calls and records like it."""
     c_double, c_uint, c_int = ctypes.c_double, ctypes.c_uint, ctypes.c_int
-    reg, pl = _raw_pair(reg_path, plant_path)
-    try:
+    with _raw_pair(reg_path, plant_path) as (reg, pl):
         vr = lambda f, names: (c_uint * len(names))(*[f.vr(x) for x in names])  # noqa: E731
         r_in, r_out = vr(reg, ["y_g", "y"]), vr(reg, ["u", "u_hat", "e_i", "chi_i"] if full else ["u"])
         r_sat, p_in = vr(reg, ["saturated"]), vr(pl, ["u"])
@@ -66,10 +71,8 @@ def _floor(reg_path: Path, plant_path: Path, n: int, y_g: list[float], full: boo
         in2, out_r, out_p = (c_double * 2)(), (c_double * len(r_out))(), (c_double * len(p_out))()
         u1, fp, sat = (c_double * 1)(), (c_double * 1)(), (c_int * 1)()
         nr, npl = len(r_out), len(p_out)
-        f, g = reg.raw, pl.raw
-        rs, rg, rb, rd = f["fmi2SetReal"], f["fmi2GetReal"], f["fmi2GetBoolean"], f["fmi2DoStep"]
-        ps, pg, pd = g["fmi2SetReal"], g["fmi2GetReal"], g["fmi2DoStep"]
-        rc, pc = reg.component, pl.component
+        rs, rg, rb, rd, rc = reg.raw
+        ps, pg, _, pd, pc = pl.raw
         data = np.empty((n + 1, len(SIGNALS)))
         rv, pv = np.frombuffer(out_r, dtype=np.float64), np.frombuffer(out_p, dtype=np.float64)
         pg(pc, p_out, npl, out_p)
@@ -96,9 +99,6 @@ def _floor(reg_path: Path, plant_path: Path, n: int, y_g: list[float], full: boo
             rd(rc, t, 0.001, 1)
             pg(pc, p_out, npl, out_p)
         return time.perf_counter() - t0
-    finally:
-        reg.close()
-        pl.close()
 
 
 def _master(reg_path: Path, plant_path: Path, n: int, out_dir: Path,
@@ -109,7 +109,7 @@ def _master(reg_path: Path, plant_path: Path, n: int, out_dir: Path,
                            progress=False)
     wall = time.perf_counter() - t0
     if not res.completed:
-        raise RuntimeError(res.metadata["stop_reason"])
+        raise DriverError(f"the master's run failed: {res.info.stop_reason}")
     return wall
 
 

@@ -20,9 +20,9 @@ import numpy as np
 from cosim import stopping
 from cosim.master import check_run, run_cosimulation
 from cosim.outputs import OutputFolder
-from cosim.regulators import REGULATORS
 from cosim.results import SimulationResult, json_safe
-from cosim.scenarios import SCENARIOS
+from cosim.study.regulators import REGULATORS
+from cosim.study.scenarios import SCENARIOS
 
 _PLOT_EVERY = 10  # samples kept for the figures (10 ms at the default step)
 
@@ -95,16 +95,16 @@ def run_comparison(fmu_dir: Path, folder: OutputFolder, *, scenarios: list[str],
         result = run_cosimulation(reg, plant, config, progress=False)
         m = result.metrics
         rms_u, tv = effort(result)
-        row = ComparisonRow(s_name, r_name, result.metadata["status"], m.overshoot_m,
+        row = ComparisonRow(s_name, r_name, str(result.info.status), m.overshoot_m,
                             m.settling_time_s, m.rms_error_m, m.max_abs_error_m, rms_u, tv,
                             m.saturation_fraction)
         rows.append(row)
-        runs[f"{s_name}/{r_name}"] = {"stop_reason": result.metadata["stop_reason"],
-                                      "wall_time_s": result.metadata["wall_time_s"],
+        runs[f"{s_name}/{r_name}"] = {"stop_reason": result.info.stop_reason,
+                                      "wall_time_s": result.info.wall_time_s,
                                       "regulator_parameters": choice.parameters}
         report(f"{s_name:<12} {r_name:<9} overshoot {m.overshoot_m:6.3f} m  settling "
                f"{_cell(m.settling_time_s, 2, 'never'):>6} s  rms {_cell(m.rms_error_m, 4):>7} m  "
-               f"({result.metadata['wall_time_s']:.1f} s)")
+               f"({result.info.wall_time_s:.1f} s)")
         sl = slice(0, result.n, _PLOT_EVERY)
         traces[r_name] = (result.time[sl], result["y"][sl], result["u"][sl], result["y_g"][sl])
         if plots and len(traces) == len(regulators):

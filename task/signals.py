@@ -9,9 +9,24 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-__all__ = ["TASK_KINDS", "Task"]
+from paramspec import ParameterError, Signal
+
+__all__ = ["SIGNALS", "TASK_KINDS", "Task"]
 
 TASK_KINDS = ("step", "harmonic")
+
+#: The variables of ``Task.fmu``, in registration order: its parameters (hand-declared:
+#: ``kind`` is an Integer) and the output.
+SIGNALS = (
+    Signal("kind", "", "0: step-like y_g0 + A sign(sin(2 pi f t + phi)) (22); "
+                       "1: harmonic y_g0 + A sin(2 pi f t + phi) (23)", "parameter",
+           type="Integer", lo=0, hi=len(TASK_KINDS) - 1),
+    Signal("y_g0", "m", "offset", "parameter"),
+    Signal("A", "m", "amplitude", "parameter"),
+    Signal("f", "Hz", "frequency", "parameter", lo=0.0),
+    Signal("phi", "rad", "phase", "parameter"),
+    Signal("y_g", "m", "task (set-point) of the depth controller", "output"),
+)
 
 
 @dataclass(frozen=True)
@@ -40,12 +55,12 @@ class Task:
 
     def __post_init__(self) -> None:
         if self.kind not in TASK_KINDS:
-            raise ValueError(f"task kind {self.kind!r} is invalid: valid are {', '.join(TASK_KINDS)}")
+            raise ParameterError("kind", self.kind, ", ".join(TASK_KINDS), kind="task")
         for name in ("y_g0", "A", "f", "phi"):
             if not math.isfinite(getattr(self, name)):
-                raise ValueError(f"task {name} = {getattr(self, name)!r} is invalid: must be finite")
+                raise ParameterError(name, getattr(self, name), "finite", kind="task")
         if self.f < 0:
-            raise ValueError(f"task f = {self.f!r} Hz is invalid: valid is [0, inf)")
+            raise ParameterError("f", self.f, "[0, inf)", "Hz", kind="task")
 
     @classmethod
     def paper(cls, kind: str) -> Task:

@@ -9,7 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from cosim.config import RunConfig
-from cosim.tasks import Task
+from task.signals import Task
 
 __all__ = ["SCENARIOS", "Scenario"]
 

@@ -7,14 +7,16 @@ The output ``y_g`` is the task at the current communication point.
 
 import math
 
-from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real
+from pythonfmu import Fmi2Slave
 
-from cosim.tasks import TASK_KINDS
-from cosim.tasks import Task as TaskSignal
+from paramspec import ParameterError, SlaveSpec
 from paramspec import slave_support as support
-from paramspec.slave_support import AccessTables, log_error
+from paramspec.slave_support import AccessTables, log_error, register_signals
+from task.signals import SIGNALS, TASK_KINDS
+from task.signals import Task as TaskSignal
 
-UNITS = {"y_g": "m", "y_g0": "m", "A": "m", "f": "Hz", "phi": "rad"}
+#: What the FMU declares; read by the adapter and by the build.
+SLAVE = SlaveSpec(None, SIGNALS)
 
 
 @support.fast_access
@@ -27,17 +29,7 @@ class Task(Fmi2Slave):
         paper = TaskSignal.paper("step")
         self.kind = 0
         self.y_g0, self.A, self.f, self.phi = paper.y_g0, paper.A, paper.f, paper.phi
-        self.register_variable(Integer(
-            "kind", causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed,
-            description="0: step-like y_g0 + A sign(sin(2 pi f t + phi)) (22); "
-                        "1: harmonic y_g0 + A sin(2 pi f t + phi) (23)"))
-        for name, text in (("y_g0", "offset"), ("A", "amplitude"), ("f", "frequency"),
-                           ("phi", "phase")):
-            self.register_variable(Real(name, causality=Fmi2Causality.parameter,
-                                        variability=Fmi2Variability.fixed, description=text))
-        self.register_variable(Real("y_g", causality=Fmi2Causality.output,
-                                    description="task (set-point) of the depth controller",
-                                    getter=lambda: self._y_g))
+        register_signals(self, SLAVE.signals, lambda name: (lambda: self._y_g))
         self._tables = AccessTables(self)
         self._initialized = False
         self._failed = None
@@ -56,7 +48,7 @@ class Task(Fmi2Slave):
         try:
             self._signal = TaskSignal(kind=TASK_KINDS[self.kind], y_g0=float(self.y_g0),
                                       A=float(self.A), f=float(self.f), phi=float(self.phi))
-        except ValueError as exc:
+        except ParameterError as exc:
             self._failed = str(exc)
             log_error(self, self._failed)
             return
@@ -79,7 +71,3 @@ class Task(Fmi2Slave):
     def _inputs_changed(self):
         pass
 
-
-#: The Task FMU declares its parameters by hand (``kind`` is an Integer).
-PARAMETERS = None
-RANGES: dict[str, tuple[float | None, float | None]] = {"f": (0.0, None), "kind": (0, 1)}

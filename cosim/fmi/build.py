@@ -25,14 +25,15 @@ from dataclasses import dataclass
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
-from paramspec import specs
+from cosim.errors import BuildError
+from paramspec import SlaveSpec
 
 __all__ = [
     "FMU_NAMES", "BuildError", "FmuSource", "build_all", "build_fmu", "compile_shim",
     "fmu_is_current", "source_hash",
 ]
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 SHIM_SOURCE = Path(__file__).resolve().parent / "shim" / "fmu_shim.c"
 #: Inside the archive: site-packages folders of the build interpreter, for C hosts.
 PYTHON_PATHS_ENTRY = "resources/python_paths.txt"
@@ -107,7 +108,7 @@ SOURCES: dict[str, FmuSource] = {
         "RovPlant", ROOT / "plant" / "slave_rovplant.py", (ROOT / "plant", ROOT / "paramspec"),
     ),
     "Task": FmuSource(
-        "Task", ROOT / "cosim" / "slave_task.py", (ROOT / "cosim", ROOT / "paramspec"),
+        "Task", ROOT / "task" / "slave_task.py", (ROOT / "task", ROOT / "paramspec"),
     ),
 }
 FMU_NAMES = tuple(SOURCES)
@@ -135,19 +136,8 @@ def fmu_is_current(path: Path, src: FmuSource) -> bool:
 
 def _variable_metadata(src: FmuSource) -> tuple[dict[str, str], dict[str, tuple[float, float]]]:
     """Units and bounds of every Real variable, from the slave module's declarations."""
-    module = importlib.import_module(src.module)
-    units = dict(module.UNITS)
-    ranges: dict[str, tuple[float | None, float | None]] = dict(module.RANGES)
-    declared = specs(module.PARAMETERS) if module.PARAMETERS is not None else {}
-    for name, (spec, _default) in declared.items():
-        units[name] = spec.unit
-        lo = None if spec.lo_open else spec.lo
-        hi = None if spec.hi_open else spec.hi
-        if spec.choices is not None:
-            lo, hi = min(spec.choices), max(spec.choices)
-        if lo is not None or hi is not None:
-            ranges.setdefault(name, (lo, hi))
-    return units, ranges
+    spec: SlaveSpec = importlib.import_module(src.module).SLAVE
+    return spec.units(), spec.ranges()
 
 
 def _complete_model_description(xml: bytes, src: FmuSource) -> ET.Element:
@@ -169,7 +159,7 @@ def _complete_model_description(xml: bytes, src: FmuSource) -> ET.Element:
                 integer.set("max", str(int(hi)))
         if real is not None:
             if name not in units:
-                raise KeyError(f"{src.name}: no unit declared for Real variable {name!r}")
+                raise BuildError(f"{src.name}: no unit declared for Real variable {name!r}")
             real.set("unit", units[name])
             used_units.add(units[name])
             lo, hi = ranges.get(name, (None, None))
@@ -181,7 +171,7 @@ def _complete_model_description(xml: bytes, src: FmuSource) -> ET.Element:
             outputs.append(index)
     unknown = used_units - UNIT_BASES.keys()
     if unknown:
-        raise KeyError(f"{src.name}: units without a definition: {sorted(unknown)}")
+        raise BuildError(f"{src.name}: units without a definition: {sorted(unknown)}")
 
     unit_defs = ET.Element("UnitDefinitions")
     for name in sorted(used_units):
@@ -204,10 +194,6 @@ def _complete_model_description(xml: bytes, src: FmuSource) -> ET.Element:
     return root
 
 
-class BuildError(RuntimeError):
-    """The FMU could not be built (e.g. no C compiler)."""
-
-
 def _libpython() -> Path:
     libdir = Path(sysconfig.get_config_var("LIBDIR") or "")
     name = sysconfig.get_config_var("INSTSONAME") or sysconfig.get_config_var("LDLIBRARY") or ""
@@ -220,7 +206,7 @@ def _libpython() -> Path:
 
 
 def compile_shim(model_identifier: str, dest: Path) -> None:
-    """Compile the FMI shim (cosim/shim/fmu_shim.c) for ``model_identifier`` into ``dest``.
+    """Compile the FMI shim (cosim/fmi/shim/fmu_shim.c) for ``model_identifier`` into ``dest``.
 
     The shim is the FMU's binary; it forwards to pythonfmu's binary, renamed
     ``<model_identifier>_pythonfmu.so``, and records this interpreter's libpython and
@@ -318,7 +304,7 @@ def build_all(dest_dir: Path, *, force: bool = False) -> dict[str, tuple[Path, b
 
     Returns name -> (path, rebuilt), the SSP under its file name.
     """
-    from cosim.ssp import write_ssp
+    from cosim.fmi.ssp import write_ssp
 
     out = {}
     for name, src in SOURCES.items():

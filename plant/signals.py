@@ -1,0 +1,20 @@
+"""The variables the ROV plant exchanges, each declared once (see regulator/signals.py)."""
+
+from __future__ import annotations
+
+from paramspec import Signal
+
+__all__ = ["F_C", "F_H", "F_P", "SIGNALS", "TETHER_OVERLOAD", "A", "U", "V", "Y"]
+
+U = Signal("u", "1", "control signal, [-1, 1]", "input", lo=-1.0, hi=1.0)
+Y = Signal("y", "m", "vertical position relative to the vessel, positive up", "output")
+V = Signal("v", "m/s", "vertical speed, positive up", "output")
+A = Signal("a", "m/s2", "vertical acceleration", "output")
+F_P = Signal("F_p", "N", "propulsion force (vertical, positive up)", "output")
+F_H = Signal("F_h", "N", "hydrodynamic drag of the body", "output")
+F_C = Signal("F_c", "N", "tether force on the ROV (vertical, positive up)", "output")
+TETHER_OVERLOAD = Signal("tether_overload", "", "tether force beyond F_break (emergency)",
+                         "output", type="Boolean")
+
+#: In the FMU's registration order (after the parameters).
+SIGNALS = (U, Y, V, A, F_P, F_H, F_C, TETHER_OVERLOAD)
