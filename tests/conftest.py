@@ -11,7 +11,8 @@ from cosim.fmi.build import SSP_NAME, build_all
 
 @pytest.fixture(scope="session")
 def fmu_dir(tmp_path_factory) -> Path:
-    """The three FMUs and the SSP file, built once, as ``python -m cosim build`` does."""
+    """The five FMUs and the SSP file, built once per session (per xdist worker) as
+    ``python -m cosim build`` builds them."""
     d = tmp_path_factory.mktemp("fmus")
     build_all(d)
     return d
