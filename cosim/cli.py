@@ -183,7 +183,7 @@ def _regulator_choice(args: argparse.Namespace):
     """
     from cosim.errors import FmuError
     from cosim.fmi.instance import describe
-    from cosim.study.regulators import REGULATORS
+    from cosim.regulators import REGULATORS
 
     if args.regulator is None:
         choice = REGULATORS[args.controller or "lfm"]
@@ -359,7 +359,7 @@ def _scenarios():
 
 
 def _controller_names() -> tuple[str, ...]:
-    from cosim.study.regulators import REGULATORS
+    from cosim.regulators import REGULATORS
 
     return tuple(REGULATORS)
 

@@ -10,8 +10,8 @@ import numpy as np
 
 from cosim.config import RunConfig
 from cosim.noise import MeasurementNoise
+from cosim.regulators import REGULATORS, plain_parameters
 from cosim.results import SIGNALS, RunInfo, RunStatus, SimulationResult
-from cosim.study.regulators import REGULATORS, plain_parameters
 from plant.rov import RovModel, RovParameters
 
 __all__ = ["run_plain"]
@@ -20,7 +20,7 @@ __all__ = ["run_plain"]
 def run_plain(config: RunConfig, regulator: str = "lfm") -> SimulationResult:
     """Run ``config`` on the plain regulator named ``regulator`` and :class:`RovModel`.
 
-    ``regulator`` is a key of :data:`cosim.study.regulators.REGULATORS`;
+    ``regulator`` is a key of :data:`cosim.regulators.REGULATORS`;
     ``config.regulator_parameters`` and ``config.plant_parameters`` are keyword
     arguments of its parameter class and of :class:`plant.rov.RovParameters`.
     """

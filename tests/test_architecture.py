@@ -32,7 +32,7 @@ def test_every_error_is_one_family_and_its_builtin(cls, builtin):
 
 
 @pytest.mark.parametrize("code", [
-    "import cosim.plainloop, cosim.study.scenarios, cosim.study.regulators, cosim.config",
+    "import cosim.plainloop, cosim.study.scenarios, cosim.regulators, cosim.config",
     "from cosim.cli import make_parser; make_parser().format_help()",
 ])
 def test_reference_loop_scenarios_and_help_load_neither_fmpy_nor_matplotlib(code):
@@ -59,3 +59,42 @@ def test_version_names_the_package_and_its_hosts():
                          text=True, check=True)
     words = out.stdout.split()
     assert words[0] == "rov-lfm-cosim" and "fmpy" in out.stdout and "PythonFMU" in out.stdout
+
+
+ROOT = Path(__file__).resolve().parent.parent
+
+#: Folder -> top-level modules it must never import. The models and their FMU adapters
+#: (bundled into the FMUs) know nothing of the master; the run path does not reach into
+#: the studies; the FMI side is never the caller of the run path or the studies.
+FORBIDDEN = {
+    "regulator": ("cosim",), "plant": ("cosim",), "task": ("cosim",), "paramspec": ("cosim",),
+    "cosim": ("cosim.study",),
+    "cosim/fmi": ("cosim.study", "cosim.master", "cosim.cli", "cosim.plainloop"),
+}
+#: The CLI is the top layer: it may import everything.
+TOP = {"cosim/cli.py", "cosim/__main__.py"}
+
+
+def _imports(path: Path) -> set[str]:
+    import ast
+
+    out = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            out |= {a.name for a in node.names}
+        elif isinstance(node, ast.ImportFrom) and node.module and not node.level:
+            out.add(node.module)
+    return out
+
+
+@pytest.mark.parametrize("folder", sorted(FORBIDDEN))
+def test_layers_import_only_downwards(folder):
+    bad = []
+    for path in sorted((ROOT / folder).glob("*.py")):
+        rel = path.relative_to(ROOT).as_posix()
+        if rel in TOP:
+            continue
+        for name in _imports(path):
+            if any(name == f or name.startswith(f + ".") for f in FORBIDDEN[folder]):
+                bad.append(f"{rel} imports {name}")
+    assert not bad

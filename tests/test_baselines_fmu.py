@@ -8,7 +8,7 @@ import pytest
 from cosim.config import RunConfig
 from cosim.master import run_cosimulation
 from cosim.plainloop import run_plain
-from cosim.study.regulators import REGULATORS
+from cosim.regulators import REGULATORS
 from task.signals import Task
 
 

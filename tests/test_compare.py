@@ -7,8 +7,8 @@ import json
 import subprocess
 import sys
 
+from cosim.regulators import REGULATORS
 from cosim.study.compare import DOCS_BEGIN, DOCS_END
-from cosim.study.regulators import REGULATORS
 from cosim.study.scenarios import SCENARIOS
 
 

@@ -20,8 +20,8 @@ import numpy as np
 from cosim import stopping
 from cosim.master import check_run, run_cosimulation
 from cosim.outputs import OutputFolder
+from cosim.regulators import REGULATORS
 from cosim.results import SimulationResult, json_safe
-from cosim.study.regulators import REGULATORS
 from cosim.study.scenarios import SCENARIOS
 
 _PLOT_EVERY = 10  # samples kept for the figures (10 ms at the default step)
