@@ -13,7 +13,7 @@ import json
 import math
 import os
 import sys
-from contextlib import contextmanager
+from contextlib import ExitStack, contextmanager
 from pathlib import Path
 
 from paramspec import RovError
@@ -209,17 +209,14 @@ def _held(path: Path):
     not writable) is a :class:`CliError`, raised before anything is written."""
     from cosim.outputs import FolderBusyError, OutputFolder
 
-    folder = OutputFolder(path)
-    try:
-        folder.__enter__()
-    except FolderBusyError as exc:
-        raise CliError(str(exc)) from None
-    except OSError as exc:
-        raise CliError(f"output folder {path} is not writable: {exc.strerror or exc}") from None
-    try:
+    with ExitStack() as stack:
+        try:
+            folder = stack.enter_context(OutputFolder(path))
+        except FolderBusyError as exc:
+            raise CliError(str(exc)) from None
+        except OSError as exc:
+            raise CliError(f"output folder {path} is not writable: {exc.strerror or exc}") from None
         yield folder
-    finally:
-        folder.__exit__(None, None, None)
 
 
 def _run(args: argparse.Namespace) -> int:
