@@ -46,17 +46,18 @@ def _build(args: argparse.Namespace) -> int:
     return 0
 
 
-def _built_fmus(fmu_dir: Path) -> None:
+def _built_fmus(fmu_dir: Path, quiet: bool = False) -> None:
+    """Build the project's FMUs into ``fmu_dir`` where missing or stale, saying so."""
     from cosim.errors import BuildError
     from cosim.fmi.build import build_all
 
+    def say(line: str) -> None:
+        if not quiet:
+            print(line, file=sys.stderr, flush=True)
     try:
-        built = build_all(fmu_dir)
+        build_all(fmu_dir, report=say)
     except (BuildError, OSError) as exc:
         raise CliError(f"building the FMUs into {fmu_dir} failed: {exc}") from None
-    for path, rebuilt in built.values():
-        if rebuilt:
-            print(f"built {path}", file=sys.stderr)
 
 
 def _validate(args: argparse.Namespace) -> int:
@@ -70,7 +71,7 @@ def _validate(args: argparse.Namespace) -> int:
                 raise CliError(f"{p} is {'a directory' if p.is_dir() else 'missing'}, not an "
                                "FMU file")
     else:
-        _built_fmus(args.fmu_dir)
+        _built_fmus(args.fmu_dir, args.quiet)
         paths = [args.fmu_dir / f"{name}.fmu" for name in FMU_NAMES]
     failed = 0
     for path in paths:
@@ -82,6 +83,10 @@ def _validate(args: argparse.Namespace) -> int:
             for p in problems:
                 print(f"        - {p}")
     return 1 if failed else 0
+
+
+def _say(line: str) -> None:
+    print(line, file=sys.stderr, flush=True)
 
 
 def _json_target(path: str | None) -> Path | None:
@@ -104,11 +109,11 @@ def _bench(args: argparse.Namespace) -> int:
     if unknown:
         raise CliError(f"unknown driver(s) {sorted(unknown)}: valid are {', '.join(DRIVERS)}")
     target = _json_target(args.json)
-    _built_fmus(args.fmu_dir)
+    _built_fmus(args.fmu_dir, args.quiet)
     try:
         result = run_benchmark(args.fmu_dir / "Regulator.fmu", args.fmu_dir / "RovPlant.fmu",
                                steps=args.steps, repeats=args.repeats, drivers=drivers,
-                               report=lambda line: print(line, file=sys.stderr))
+                               report=None if args.quiet else _say)
     except DriverError as exc:
         raise CliError(str(exc)) from None
     print(f"step experiment, {result['steps']} steps of 1 ms, median of {result['repeats']}:")
@@ -232,7 +237,7 @@ def _run(args: argparse.Namespace) -> int:
     except ConfigError as exc:
         raise CliError(str(exc)) from None
     if args.regulator is None or args.plant is None:
-        _built_fmus(args.fmu_dir)
+        _built_fmus(args.fmu_dir, args.quiet)
     name, reg_path, reg_params = _regulator_choice(args)
     plant_path = Path(args.plant) if args.plant else args.fmu_dir / "RovPlant.fmu"
     configs = {}
@@ -271,19 +276,22 @@ def _run_scenarios(args, folder, name, reg_path, plant_path, scenarios, configs,
     from cosim import stopping
     from cosim.errors import ConfigError, FmuError
     from cosim.master import run_cosimulation
+    from cosim.progress import Tracker
     from cosim.results import json_safe
     from cosim.study.scenarios import SCENARIOS
 
+    tracker = Tracker(len(scenarios), sum(configs[s].steps for s in scenarios), quiet=args.quiet)
     for sc_name in scenarios:
         sc, config = SCENARIOS[sc_name], configs[sc_name]
         if stopping.received() is not None:
             return
-        print(f"{sc_name}: running {config.duration:g} s ({config.steps} steps) with {name}",
-              file=sys.stderr)
+        progress = tracker.item(sc_name, config.steps, config.dt)
+        tracker.say(f"{progress.label}: {config.duration:g} s at dt = {config.dt:g} s "
+                    f"({config.steps} steps), {name} regulator")
         try:
             result = run_cosimulation(reg_path, plant_path, config,
                                       csv_path=folder.stage(f"{sc_name}.csv"),
-                                      keep_rows=0 if args.no_plot else 20_000)
+                                      progress=progress, keep_rows=0 if args.no_plot else 20_000)
         except (ConfigError, FmuError) as exc:
             raise CliError(str(exc)) from None
         report = {"scenario": sc_name, "description": sc.description, "controller": name,
@@ -305,6 +313,7 @@ def _run_scenarios(args, folder, name, reg_path, plant_path, scenarios, configs,
 def _compare(args: argparse.Namespace) -> int:
     from cosim import stopping
     from cosim.errors import ConfigError, FmuError
+    from cosim.progress import Tracker
     from cosim.study.compare import check_comparison, run_comparison, update_docs
 
     if args.docs is not None:
@@ -312,7 +321,7 @@ def _compare(args: argparse.Namespace) -> int:
         if docs.is_dir() or not docs.parent.is_dir():
             raise CliError(f"--docs {args.docs}: not a file in an existing folder")
     out = Path(args.out)
-    _built_fmus(args.fmu_dir)
+    _built_fmus(args.fmu_dir, args.quiet)
     scenarios = args.scenario or list(_scenario_names())
     regulators = args.controller or list(_controller_names())
     try:
@@ -320,12 +329,14 @@ def _compare(args: argparse.Namespace) -> int:
                          duration=args.duration, dt=args.dt)
     except (ConfigError, FmuError) as exc:
         raise CliError(str(exc)) from None
+    n_runs = len(scenarios) * len(regulators)
+    tracker = Tracker(n_runs, n_runs * round(args.duration / args.dt), quiet=args.quiet,
+                      closing_lines=False)
     try:
         with _held(out) as folder:
             rows = run_comparison(args.fmu_dir, folder, scenarios=scenarios,
                                   regulators=regulators, duration=args.duration, dt=args.dt,
-                                  plots=not args.no_plot,
-                                  report=lambda line: print(line, file=sys.stderr))
+                                  plots=not args.no_plot, tracker=tracker)
     except (ConfigError, FmuError) as exc:
         raise CliError(str(exc)) from None
     except OSError as exc:
@@ -410,6 +421,11 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"error: {self.prog}: {message} (see --help)\n")
 
 
+def _quiet_option(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--quiet", "-q", action="store_true",
+                   help="no progress on stderr (errors are still reported)")
+
+
 def _fmu_dir_option(p: argparse.ArgumentParser) -> None:
     p.add_argument("--fmu-dir", type=Path, default=_default_fmu_dir(),
                    help="folder of the project's FMUs, built there when missing or stale "
@@ -457,6 +473,7 @@ def make_parser() -> argparse.ArgumentParser:
                                    "50 ms with fmpy's simulate_fmu. Exit code 1 if any fails.")
     p.add_argument("fmus", nargs="*", metavar="FMU", help="FMU files to check")
     _fmu_dir_option(p)
+    _quiet_option(p)
     p.set_defaults(func=_validate)
 
     p = sub.add_parser("bench", help="speed benchmark against the FMI floor and other masters",
@@ -468,6 +485,7 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--drivers", nargs="*", metavar="NAME", help="subset of the drivers")
     p.add_argument("--json", metavar="PATH", help="also write the report as JSON")
     _fmu_dir_option(p)
+    _quiet_option(p)
     p.set_defaults(func=_bench)
 
     p = sub.add_parser("tune", help="criteria (13), (14): k range, k, h, sigma",
@@ -520,6 +538,7 @@ def make_parser() -> argparse.ArgumentParser:
                    help="regulator FMU (default: the --controller's FMU in --fmu-dir)")
     p.add_argument("--plant", metavar="PATH", help="plant FMU (default: RovPlant.fmu in --fmu-dir)")
     _fmu_dir_option(p)
+    _quiet_option(p)
     p.set_defaults(func=_run)
 
     p = sub.add_parser("compare", help="every regulator on every scenario: table and figures",
@@ -538,6 +557,7 @@ def make_parser() -> argparse.ArgumentParser:
                         "(e.g. docs/results.md)")
     p.add_argument("--no-plot", action="store_true", help="skip the figures")
     _fmu_dir_option(p)
+    _quiet_option(p)
     p.set_defaults(func=_compare)
     return parser
 

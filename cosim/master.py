@@ -17,9 +17,7 @@ from __future__ import annotations
 
 import ctypes
 import math
-import sys
 import time
-from collections.abc import Callable
 from contextlib import ExitStack, nullcontext
 from dataclasses import dataclass
 from pathlib import Path
@@ -37,6 +35,7 @@ from cosim.errors import ConfigError, InterfaceError, OverrideError
 from cosim.fmi.instance import FmuInstance, Port, check_ports, describe
 from cosim.metrics import MetricsAccumulator
 from cosim.noise import MeasurementNoise
+from cosim.progress import Progress, Tracker
 from cosim.results import SIGNALS, CsvStream, RunInfo, RunStatus, SimulationResult
 
 __all__ = ["PLANT_PORTS", "REGULATOR_PORTS", "RunPlan", "check_run", "run_cosimulation"]
@@ -155,22 +154,6 @@ def check_run(regulator_fmu: Path, plant_fmu: Path, config: RunConfig) -> RunPla
     return RunPlan(reg_md, pl_md, reg_opt, pl_opt, reg_par, pl_par)
 
 
-def _progress(total: int) -> Callable[[int], None] | None:
-    if not sys.stderr.isatty():
-        return None
-    start = time.perf_counter()
-    state = {"last": start}
-
-    def report(k: int) -> None:
-        now = time.perf_counter()
-        if now - state["last"] > 0.5 and now - start > 1.0:
-            state["last"] = now
-            sys.stderr.write(f"\r  {100.0 * k / total:5.1f} % ({k}/{total} steps)")
-            sys.stderr.flush()
-    report.finish = lambda: sys.stderr.write("\r" + " " * 40 + "\r")  # type: ignore[attr-defined]
-    return report
-
-
 class _Recorder:
     """Where the loop's blocks go: the CSV stream, the online metrics, and the rows kept
     in memory (all, at most about ``keep_rows`` evenly spaced, or none)."""
@@ -225,7 +208,7 @@ def run_cosimulation(
     config: RunConfig,
     *,
     csv_path: Path | None = None,
-    progress: bool = True,
+    progress: Progress | bool = False,
     keep_rows: int | None = None,
 ) -> SimulationResult:
     """Run the closed loop and return what was computed.
@@ -238,8 +221,9 @@ def run_cosimulation(
         What to run.
     csv_path : Path, optional
         Stream the recorded rows to this CSV file as the run goes.
-    progress : bool
-        Show the progress on a terminal.
+    progress : Progress or bool
+        Report the progress to this :class:`cosim.progress.Progress` (the CLI's), or
+        with ``True`` to a default one on stderr; ``False``: silent.
     keep_rows : int, optional
         Rows kept in memory in ``result.data``: all recorded rows (default), at most
         about this many evenly spaced ones (for figures of long runs), or none (0). The
@@ -272,8 +256,7 @@ def run_cosimulation(
             with (CsvStream(csv_path, background=True) if csv_path is not None
                   else nullcontext()) as stream:
                 rec.stream = stream
-                stop = _loop(reg, pl, _wire(reg, pl, plan), config, rec,
-                             _progress(config.steps) if progress else None)
+                stop = _loop(reg, pl, _wire(reg, pl, plan), config, rec, _reporter(progress, config))
         except OSError as exc:  # the CSV could not be opened, written or closed
             if stop is None:  # raised by the stream's opening or by the loop's writes
                 stop = _Stop(max(rec.steps - 1, 0), RunStatus.FAILED,
@@ -295,6 +278,12 @@ def run_cosimulation(
                                  and config.task.ends_segment(info.t_end_s))
     data = rec.data()
     return SimulationResult(data=data, n=len(data), info=info, metrics=metrics)
+
+
+def _reporter(progress: Progress | bool, config: RunConfig) -> Progress | None:
+    if progress is True:
+        return Tracker(1, config.steps).item("run", config.steps, config.dt)
+    return progress or None
 
 
 def _identity(path: Path, md: ModelDescription) -> dict[str, str]:
@@ -368,7 +357,7 @@ def _wire(reg: FmuInstance, pl: FmuInstance, plan: RunPlan) -> _Wiring:
 
 
 def _loop(reg: FmuInstance, pl: FmuInstance, w: _Wiring, config: RunConfig, rec: _Recorder,
-          progress: Callable[[int], None] | None) -> _Stop:
+          progress: Progress | None) -> _Stop:
     """The hot path: step both FMUs over the whole run, recording into ``rec``."""
     reg_in, reg_in_val, reg_out, reg_out_val = w.reg_in, w.reg_in_val, w.reg_out, w.reg_out_val
     pl_in, pl_in_val, pl_state_vr, pl_state_val = w.pl_in, w.pl_in_val, w.pl_state_vr, w.pl_state_val
@@ -428,6 +417,8 @@ def _loop(reg: FmuInstance, pl: FmuInstance, w: _Wiring, config: RunConfig, rec:
         if r_set(rc, reg_in, n_in, reg_in_val) > warn:
             return fail(0, reg, "fmi2SetReal")
     k = 0
+    if progress is not None:
+        progress(0)
     try:
         for k in range(n + 1):
             if stopping.received() is not None:
@@ -493,12 +484,12 @@ def _loop(reg: FmuInstance, pl: FmuInstance, w: _Wiring, config: RunConfig, rec:
             if i == _BLOCK:
                 flush()
                 if progress is not None:
-                    progress(k)
+                    progress(k + 1)  # steps done
         return _Stop(n, RunStatus.COMPLETED, "")
     finally:
         flush()
         if progress is not None:
-            progress.finish()
+            progress.finish(k)
 
 
 def _as_slice(cols: list[int]):

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from cli_lines import PROGRESS
 from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Slave
@@ -213,7 +214,7 @@ def _one_line_exit_2(out, *needles):
     assert "Traceback" not in out.stderr
     lines = out.stderr.strip().splitlines()  # a progress line may precede the error
     assert sum(line.startswith("error:") for line in lines) == 1, out.stderr
-    assert all(line.startswith("error:") or " running " in line for line in lines), out.stderr
+    assert all(line.startswith("error:") or PROGRESS.match(line) for line in lines), out.stderr
     for n in needles:
         assert n in out.stderr, out.stderr
 

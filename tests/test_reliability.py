@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from cli_lines import PROGRESS
 
 
 def _env(tmp_path: Path) -> dict[str, str]:
@@ -67,7 +68,8 @@ def test_a_stop_signal_ends_the_run_cleanly(tmp_path, regulator_fmu, plant_fmu, 
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 128 + signum, err
     assert f"interrupted by {signal.Signals(signum).name}" in err and "Traceback" not in err
-    assert err.strip().count("\n") <= 1, err  # the progress line and one error line
+    lines = err.strip().splitlines()  # progress lines, then one error line
+    assert lines[-1].startswith("error:") and all(PROGRESS.match(x) for x in lines[:-1]), err
     time.sleep(0.5)
     assert not [c for c in children if _alive(c)]
     assert not list((tmp_path / "tmp").iterdir())  # extraction folders removed
@@ -177,8 +179,7 @@ def _one_line(out, code, *needles):
     assert "Traceback" not in out.stderr
     lines = out.stderr.strip().splitlines()
     assert sum(line.startswith("error:") for line in lines) == 1, out.stderr
-    assert all(line.startswith("error:") or " running " in line or line.startswith("built ")
-               for line in lines), out.stderr
+    assert all(line.startswith("error:") or PROGRESS.match(line) for line in lines), out.stderr
     for n in needles:
         assert n in out.stderr, out.stderr
 

@@ -21,6 +21,7 @@ import sysconfig
 import tempfile
 import uuid
 import zipfile
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from xml.etree import ElementTree as ET
@@ -299,9 +300,11 @@ def build_fmu(name: str, dest_dir: Path) -> Path:
 SSP_NAME = "RovDepthControl.ssp"
 
 
-def build_all(dest_dir: Path, *, force: bool = False) -> dict[str, tuple[Path, bool]]:
+def build_all(dest_dir: Path, *, force: bool = False,
+              report: Callable[[str], None] | None = None) -> dict[str, tuple[Path, bool]]:
     """Build every FMU that is missing or stale in ``dest_dir``, then the SSP system file.
 
+    ``report`` gets a line before each FMU is built (a build takes a few seconds).
     Returns name -> (path, rebuilt), the SSP under its file name.
     """
     from cosim.fmi.ssp import write_ssp
@@ -310,6 +313,8 @@ def build_all(dest_dir: Path, *, force: bool = False) -> dict[str, tuple[Path, b
     for name, src in SOURCES.items():
         path = Path(dest_dir) / f"{name}.fmu"
         if force or not fmu_is_current(path, src):
+            if report is not None:
+                report(f"building {path}")
             out[name] = (build_fmu(name, dest_dir), True)
         else:
             out[name] = (path, False)

@@ -11,7 +11,6 @@ from __future__ import annotations
 import csv
 import json
 import math
-from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -20,6 +19,7 @@ import numpy as np
 from cosim import stopping
 from cosim.master import check_run, run_cosimulation
 from cosim.outputs import OutputFolder
+from cosim.progress import Tracker
 from cosim.regulators import REGULATORS
 from cosim.results import SimulationResult, json_safe
 from cosim.study.scenarios import SCENARIOS
@@ -74,14 +74,15 @@ def check_comparison(fmu_dir: Path, *, scenarios: list[str], regulators: list[st
 
 def run_comparison(fmu_dir: Path, folder: OutputFolder, *, scenarios: list[str],
                    regulators: list[str], duration: float = 100.0, dt: float = 0.001,
-                   plots: bool = True, report: Callable[[str], None] = print,
+                   plots: bool = True, tracker: Tracker | None = None,
                    ) -> list[ComparisonRow]:
     """Run each regulator FMU of ``regulators`` with ``RovPlant.fmu`` on each scenario,
     writing into the held output ``folder``.
 
     A run that fails part-way gives its metrics over what it computed and status
     ``failed``; the comparison goes on. A stop signal ends it after the run in progress
-    (its row says ``interrupted``); the tables then hold the runs done.
+    (its row says ``interrupted``); the tables then hold the runs done. ``tracker``
+    shows each run's progress and its row as it ends.
     """
     rows: list[ComparisonRow] = []
     runs = {}
@@ -92,7 +93,9 @@ def run_comparison(fmu_dir: Path, folder: OutputFolder, *, scenarios: list[str],
             break
         choice = REGULATORS[r_name]
         traces = traces_of[s_name]
-        result = run_cosimulation(reg, plant, config, progress=False)
+        progress = (tracker.item(f"{s_name}/{r_name}", config.steps, config.dt)
+                    if tracker is not None else False)
+        result = run_cosimulation(reg, plant, config, progress=progress)
         m = result.metrics
         rms_u, tv = effort(result)
         row = ComparisonRow(s_name, r_name, str(result.info.status), m.overshoot_m,
@@ -102,9 +105,11 @@ def run_comparison(fmu_dir: Path, folder: OutputFolder, *, scenarios: list[str],
         runs[f"{s_name}/{r_name}"] = {"stop_reason": result.info.stop_reason,
                                       "wall_time_s": result.info.wall_time_s,
                                       "regulator_parameters": choice.parameters}
-        report(f"{s_name:<12} {r_name:<9} overshoot {m.overshoot_m:6.3f} m  settling "
-               f"{_cell(m.settling_time_s, 2, 'never'):>6} s  rms {_cell(m.rms_error_m, 4):>7} m  "
-               f"({result.info.wall_time_s:.1f} s)")
+        if tracker is not None:
+            tracker.say(f"{progress.label}: overshoot {m.overshoot_m:6.3f} m  settling "
+                        f"{_cell(m.settling_time_s, 2, 'never'):>6} s  rms "
+                        f"{_cell(m.rms_error_m, 4):>7} m  ({result.info.wall_time_s:.1f} s, "
+                        f"{result.info.status})")
         sl = slice(0, result.n, _PLOT_EVERY)
         traces[r_name] = (result.time[sl], result["y"][sl], result["u"][sl], result["y_g"][sl])
         if plots and len(traces) == len(regulators):

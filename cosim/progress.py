@@ -1,0 +1,135 @@
+"""Progress of long commands on stderr: redrawn in place on a terminal, occasional plain
+lines otherwise (a pipe, a CI log), nothing with ``--quiet``.
+
+Our own rather than tqdm: tqdm redraws with carriage returns whatever the stream is, so a
+CI log gets either hundreds of ``\\r`` fragments or nothing; here a stream that is not a
+terminal gets a whole line at most every ``plain_every`` seconds, and the text carries
+what a co-simulation user asks (simulated time, real-time factor, the command's ETA).
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from collections.abc import Callable
+from typing import TextIO
+
+__all__ = ["Progress", "Tracker", "format_seconds"]
+
+
+def format_seconds(s: float) -> str:
+    """``42 s``, ``3 min 05 s`` or ``2 h 03 min``."""
+    s = max(0.0, s)
+    if s < 60:
+        return f"{s:.1f} s" if s < 10 else f"{s:.0f} s"
+    if s < 3600:
+        return f"{int(s // 60)} min {int(s % 60):02d} s"
+    return f"{int(s // 3600)} h {int(s % 3600 // 60):02d} min"
+
+
+def _factor(r: float) -> str:
+    """A real-time factor: ``35x``, ``2.5x``."""
+    return f"{r:.0f}x" if r >= 10 else f"{r:.1f}x"
+
+
+class Tracker:
+    """The progress of one command made of several runs (``items``, ``total_steps`` in all).
+
+    :meth:`item` starts the next run and returns its :class:`Progress`; the command's ETA
+    comes from the steps done so far over the time taken so far. With ``closing_lines``
+    each run ends with a line of its wall time and real-time factor; a caller that writes
+    its own line per run (``compare``'s row) turns them off.
+    """
+
+    def __init__(self, items: int, total_steps: int, *, quiet: bool = False,
+                 stream: TextIO | None = None, tty: bool | None = None,
+                 plain_every: float = 10.0, closing_lines: bool = True,
+                 clock: Callable[[], float] = time.monotonic) -> None:
+        self.items, self.total_steps = items, max(1, total_steps)
+        self.closing_lines = closing_lines
+        self.quiet, self.stream = quiet, stream if stream is not None else sys.stderr
+        self.tty = self.stream.isatty() if tty is None else tty
+        self.plain_every, self.clock = plain_every, clock
+        self.index = 0
+        self.steps_before = 0  # steps of the runs already finished
+        self.start = clock()
+
+    def say(self, text: str) -> None:
+        """One whole line (unless quiet)."""
+        if not self.quiet:
+            self.stream.write(text + "\n")
+            self.stream.flush()
+
+    def item(self, label: str, steps: int, dt: float) -> Progress:
+        """Start the next run, ``steps`` steps of ``dt`` seconds, named ``label``."""
+        self.index += 1
+        return Progress(self, f"[{self.index}/{self.items}] {label}", steps, dt)
+
+
+class Progress:
+    """Progress of one run; the master calls it with the steps done (0 when stepping
+    starts, after the FMUs' start-up), then :meth:`finish`.
+
+    Use :meth:`Tracker.item` to make one. The rate and the ETA count from the first
+    call, so that start-up (extraction, instantiation, the tether table) does not skew
+    them; the closing line gives both times.
+    """
+
+    def __init__(self, tracker: Tracker, label: str, steps: int, dt: float) -> None:
+        self.tracker, self.label, self.steps, self.dt = tracker, label, max(1, steps), dt
+        self.created = tracker.clock()
+        self.start: float | None = None  # when stepping started
+        self.last = self.created
+        self.done = 0
+        self._drawn = False
+
+    def line(self, k: int, now: float) -> str:
+        """The progress text after ``k`` steps at clock time ``now``."""
+        tr = self.tracker
+        elapsed = max(now - (self.start if self.start is not None else self.created), 1e-9)
+        sim, total = k * self.dt, self.steps * self.dt
+        digits = 0 if total >= 100 else 1
+        text = (f"{self.label}: {100.0 * k / self.steps:3.0f} % ({sim:.{digits}f} of "
+                f"{total:.{digits}f} s)")
+        if k > 0:
+            text += (f", {_factor(sim / elapsed)} real time, "
+                     f"ETA {format_seconds(elapsed * (self.steps - k) / k)}")
+            done_all = tr.steps_before + k
+            if tr.items > 1 and done_all < tr.total_steps:
+                rate = done_all / max(now - tr.start, 1e-9)
+                text += f" (all: {format_seconds((tr.total_steps - done_all) / rate)})"
+        return text
+
+    def __call__(self, k: int) -> None:
+        tr = self.tracker
+        self.done = k
+        now = tr.clock()
+        if self.start is None:
+            self.start = now
+        if tr.quiet:
+            return
+        if tr.tty:
+            if now - self.last >= 0.2 or not self._drawn:
+                self.last, self._drawn = now, True
+                tr.stream.write("\r\x1b[K" + self.line(k, now))
+                tr.stream.flush()
+        elif now - self.last >= tr.plain_every:
+            self.last = now
+            tr.say(self.line(k, now))
+
+    def finish(self, steps_done: int | None = None) -> None:
+        """End the run: one closing line with its wall time and real-time factor."""
+        tr = self.tracker
+        k = self.done if steps_done is None else steps_done
+        tr.steps_before += self.steps
+        if tr.quiet:
+            return
+        now = tr.clock()
+        stepping = now - (self.start if self.start is not None else now)
+        if tr.tty and self._drawn:
+            tr.stream.write("\r\x1b[K")
+            tr.stream.flush()
+        if tr.closing_lines:
+                tr.say(f"{self.label}: {k * self.dt:.4g} s simulated in {format_seconds(stepping)} "
+                   f"({_factor(k * self.dt / max(stepping, 1e-9))} real time; "
+                   f"{format_seconds(now - self.created)} with start-up)")
