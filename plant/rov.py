@@ -2,12 +2,14 @@
 
     m y'' = eta_T F_p(v, u) + F_h(v) + F_c(y) + F_b,    F_h = -0.5 rho k_h S |v| v
 
+and from ``t_payload`` on ``m + m_payload`` and ``F_b - W_payload`` replace ``m`` and ``F_b``.
+
 ``y`` is the position relative to the vessel (m, positive up, so y = -10 is 10 m deep),
 ``v = y'`` (m/s). The tether force comes from a :class:`plant.tether.TetherTable` built
 once per parameter set; the step path is pure Python floats.
 
-Uncertainty parameters, all neutral by default: a payload ``m_payload`` captured at
-``t_payload``, a thrust efficiency ``eta_T``, a change ``dv_wg`` of the current speed at
+Uncertainty parameters, all neutral by default: a payload of mass ``m_payload`` and wet
+weight ``W_payload`` captured at ``t_payload``, a thrust efficiency ``eta_T``, a change ``dv_wg`` of the current speed at
 ``t_current``, and the tether length ``L_c`` itself.
 """
 
@@ -55,6 +57,8 @@ class RovParameters:
                       le=0.0)
     v0: float = param(0.0, "m/s", "initial vertical speed")
     m_payload: float = param(0.0, "kg", "payload mass captured at t_payload", ge=0.0)
+    W_payload: float = param(0.0, "N", "wet weight of the payload (weight less buoyancy, "
+                             "negative if buoyant), acting down from t_payload")
     t_payload: float = param(60.0, "s", "time the payload is captured")
     eta_T: float = param(1.0, "1", "thrust efficiency factor", gt=0.0, le=2.0)
     dv_wg: float = param(0.0, "m/s", "change of the current speed v_wg at t_current")
@@ -124,7 +128,7 @@ class RovModel:
     """
 
     __slots__ = (
-        "F_c", "F_h", "F_p", "_F_b", "_c_h", "_dt", "_eta", "_m0", "_m1", "_t_cur", "_t_pay",
+        "F_c", "F_h", "F_p", "_F_b0", "_F_b1", "_c_h", "_dt", "_eta", "_m0", "_m1", "_t_cur", "_t_pay",
         "_tab0", "_tab1", "_thrust", "a", "overload", "params", "t", "u", "v", "y",
     )
 
@@ -136,7 +140,8 @@ class RovModel:
         self._tab1 = (tether_table(p.tether(p.U_after)).force if p.dv_wg != 0.0
                       else self._tab0)
         self._c_h = 0.5 * p.rho * p.k_h * p.S
-        self._F_b = p.F_b
+        self._F_b0 = p.F_b
+        self._F_b1 = p.F_b - p.W_payload
         self._eta = p.eta_T
         self._m0 = p.m
         self._m1 = p.m + p.m_payload
@@ -162,10 +167,9 @@ class RovModel:
         return clamped
 
     def _accel(self, y: float, v: float, t: float) -> float:
-        m = self._m1 if t >= self._t_pay else self._m0
+        m, F_b = (self._m1, self._F_b1) if t >= self._t_pay else (self._m0, self._F_b0)
         F_c = (self._tab1 if t >= self._t_cur else self._tab0)(-y)
-        return (self._eta * self._thrust(self.u, v) - self._c_h * abs(v) * v + F_c
-                + self._F_b) / m
+        return (self._eta * self._thrust(self.u, v) - self._c_h * abs(v) * v + F_c + F_b) / m
 
     def evaluate(self) -> None:
         """Outputs ``a, F_p, F_h, F_c`` at the current state and input."""
@@ -173,8 +177,8 @@ class RovModel:
         self.F_p = self._eta * self._thrust(self.u, v)
         self.F_h = -self._c_h * abs(v) * v
         self.F_c = (self._tab1 if t >= self._t_cur else self._tab0)(-y)
-        m = self._m1 if t >= self._t_pay else self._m0
-        self.a = (self.F_p + self.F_h + self.F_c + self._F_b) / m
+        m, F_b = (self._m1, self._F_b1) if t >= self._t_pay else (self._m0, self._F_b0)
+        self.a = (self.F_p + self.F_h + self.F_c + F_b) / m
         if abs(self.F_c) > self.params.F_break and self.divergence() is None:
             self.overload = True  # a real overload, not the force of a diverged state
 

@@ -38,9 +38,13 @@ def test_snippet_runs(workdir, name):
     out = subprocess.run(cmd, cwd=workdir, capture_output=True, text=True, timeout=600, env=env)
     assert out.returncode == 0, out.stdout + out.stderr
     assert out.stdout.strip(), "the snippet printed nothing"
-    if name == "c-host":
-        t, y, _u = (float(x) for x in out.stdout.strip().splitlines()[-1].split(","))
-        assert t == 10.0 and -8.0 < y < -7.0
+    depths = [float(line.split(":")[1].split()[0]) for line in out.stdout.strip().splitlines()]
+    if name == "fmpy":
+        # Open loop from 10 m at u = 0 (the thruster's dead zone): the tether's 41.5 N
+        # upward pull lifts the bare vehicle; 124.3 N of payload wet weight outweighs it.
+        bare, loaded = depths
+        assert bare < 10.0 < loaded
     else:
-        depth = float(out.stdout.split(":")[1].split()[0])
-        assert 5.0 < depth < 12.0
+        # The closed loop of the step task at t = 10 s: the task is 7.5 m deep from
+        # t = 0+, and the first step settles into its 2 % band (5 cm) at about 8.5 s.
+        assert abs(depths[-1] - 7.5) < 0.05, out.stdout

@@ -22,6 +22,7 @@ from cosim.outputs import OutputFolder
 from cosim.progress import Tracker
 from cosim.regulators import REGULATORS
 from cosim.results import SimulationResult, json_safe
+from cosim.study.plots import drawn_rows, plot_comparison
 from cosim.study.scenarios import SCENARIOS
 
 _PLOT_EVERY = 10  # samples kept for the figures (10 ms at the default step)
@@ -110,10 +111,14 @@ def run_comparison(fmu_dir: Path, folder: OutputFolder, *, scenarios: list[str],
                         f"{_cell(m.settling_time_s, 2, 'never'):>6} s  rms "
                         f"{_cell(m.rms_error_m, 4):>7} m  ({result.info.wall_time_s:.1f} s, "
                         f"{result.info.status})")
-        sl = slice(0, result.n, _PLOT_EVERY)
+        sl = slice(0, drawn_rows(result), _PLOT_EVERY)
         traces[r_name] = (result.time[sl], result["y"][sl], result["u"][sl], result["y_g"][sl])
         if plots and len(traces) == len(regulators):
-            _plot(folder.stage(f"{s_name}.png"), SCENARIOS[s_name], traces)
+            sc = SCENARIOS[s_name]
+            first = next(iter(traces.values()))
+            plot_comparison(folder.stage(f"{s_name}.png"), f"{sc.name}: {sc.description}",
+                            (first[0], first[3]),
+                            {REGULATORS[r].label: tr[:3] for r, tr in traces.items()})
             folder.commit(s_name)
     _write_tables(folder, rows, runs, duration, dt)
     return rows
@@ -162,30 +167,3 @@ def update_docs(path: Path, rows: list[ComparisonRow], note: str) -> None:
     else:
         text = text.rstrip("\n") + "\n\n" + block + "\n"
     path.write_text(text)
-
-
-def _plot(path: Path, scenario, traces) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, (ax_y, ax_u) = plt.subplots(2, 1, figsize=(9, 7), sharex=True)
-    first = next(iter(traces.values()), None)
-    if first is not None:
-        ax_y.plot(first[0], first[3], "k--", lw=1.1, label="task $y_g$")
-    for i, (name, (t, y, u, _)) in enumerate(traces.items()):
-        label = REGULATORS[name].label
-        ax_y.plot(t, y, color=f"C{i}", lw=1.3, label=label)
-        ax_u.plot(t, u, color=f"C{i}", lw=0.9, alpha=0.8, label=label)
-    ax_y.set_ylabel("vertical position y (m, up)")
-    ax_y.legend(loc="best", fontsize=8)
-    ax_y.grid(alpha=0.3)
-    ax_u.set_ylabel("control signal u (1)")
-    ax_u.set_xlabel("time t (s)")
-    ax_u.set_ylim(-1.1, 1.1)
-    ax_u.grid(alpha=0.3)
-    fig.suptitle(f"{scenario.name}: {scenario.description}")
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)

@@ -1,46 +1,166 @@
-"""Figures in the layout of the paper's Figures 2 and 3."""
+"""Figures of runs: one run in the layout of the paper's Figures 2 and 3, and the
+regulators of a comparison overlaid.
+
+Choices a reader of a report would otherwise trip on:
+
+* the task is drawn as the step function it is, and a run that ends exactly at a
+  switching instant loses its last sample in the figure: there eq. (22) gives
+  sign(0) = 0, the task is ``y_g0`` for that one sample and ``u`` answers it, which draws
+  a vertical spike that looks like a bug (the CSV keeps the sample);
+* a control signal that chatters (measurement noise makes ``u`` change direction
+  hundreds of times a second) is drawn faint, with its mean over a moving window of
+  :data:`SMOOTH_S` on top, so that its level and envelope can be read;
+* ``chi_i`` (1) and ``e_i`` (m s) differ by two orders of magnitude: each has its own axis;
+* legends sit outside the axes, never on the traces.
+"""
 
 from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
+
 from cosim.results import SimulationResult
 
-__all__ = ["plot_run"]
+__all__ = ["SMOOTH_S", "chatters", "drawn_rows", "moving_mean", "plot_comparison", "plot_run"]
+
+#: Window of the moving mean drawn over a chattering control signal (s).
+SMOOTH_S = 0.5
+#: A control signal chatters when it changes direction on more than this fraction of
+#: its samples (the noise scenario: about 0.45 at 1 ms; a clean run: below 0.01).
+_CHATTER = 0.05
 
 
-def plot_run(result: SimulationResult, path: Path, title: str) -> None:
-    """Panel a: task and depth; panel b: control signal and integrator outputs."""
+def _pyplot():
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    t = result.time
-    fig, (ax_a, ax_b) = plt.subplots(2, 1, figsize=(9, 7), sharex=True)
-    ax_a.plot(t, result["y_g"], "k--", lw=1.2, label="task $y_g$")
-    ax_a.plot(t, result["y"], "C0", lw=1.5, label="position $y$")
+    return plt
+
+
+def chatters(u: np.ndarray) -> bool:
+    """Whether ``u`` changes direction on more than 5 % of its samples."""
+    d = np.diff(u[np.isfinite(u)])
+    if len(d) < 3:
+        return False
+    turns = np.count_nonzero(np.sign(d[1:]) * np.sign(d[:-1]) < 0)
+    return turns > _CHATTER * len(d)
+
+
+def moving_mean(t: np.ndarray, x: np.ndarray, window_s: float = SMOOTH_S) -> np.ndarray:
+    """Centred moving mean of ``x`` over ``window_s`` seconds (samples evenly spaced)."""
+    if len(t) < 2:
+        return x.copy()
+    n = max(1, round(window_s / (t[1] - t[0])))
+    if n >= len(x):
+        return np.full_like(x, np.mean(x))
+    kernel = np.ones(n) / n
+    # Edges: mean over the part of the window inside the run, not zero padding.
+    return np.convolve(x, kernel, mode="same") / np.convolve(np.ones_like(x), kernel, mode="same")
+
+
+def drawn_rows(result: SimulationResult) -> int:
+    """Rows to draw: all but a last sample taken exactly at a switching instant."""
+    n = result.n
+    task = result.info.task
+    if n > 2 and task.kind == "step" and task.ends_segment(float(result.time[-1])):
+        return n - 1
+    return n
+
+
+def _legend_outside(ax, **kw) -> None:
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0, fontsize=8,
+              **kw)
+
+
+def _plot_u(ax, t: np.ndarray, u: np.ndarray, color: str, label: str, lw: float = 1.3) -> None:
+    """``u`` itself, or faint with its moving mean on top when it chatters."""
+    if chatters(u):
+        ax.plot(t, u, color=color, lw=0.3, alpha=0.25, label=f"{label}, raw")
+        ax.plot(t, moving_mean(t, u), color=color, lw=lw, label=f"{label}, {SMOOTH_S:g} s mean")
+    else:
+        ax.plot(t, u, color=color, lw=lw, label=label)
+
+
+def plot_run(result: SimulationResult, path: Path, title: str) -> None:
+    """Panel a: task, position (and the measurement when it is noisy); panel b: the
+    control signal and where it saturates; panel c: the integrators, each on its own
+    axis (left out for a regulator without them)."""
+    plt = _pyplot()
+    end = drawn_rows(result)
+    t = result.time[:end]
+    sig = {name: result[name][:end] for name in ("y_g", "y", "y_m", "u", "saturated",
+                                                   "chi_i", "e_i")}
+    has_int = np.isfinite(sig["chi_i"]).any() or np.isfinite(sig["e_i"]).any()
+    fig, axes = plt.subplots(3 if has_int else 2, 1, figsize=(10.5, 9.5 if has_int else 7),
+                             sharex=True, height_ratios=[1.3, 1.0, 0.8][:3 if has_int else 2])
+    ax_a, ax_b = axes[0], axes[1]
+    if result.info.noise_std_m > 0:
+        ax_a.plot(t, sig["y_m"], color="0.6", lw=0.3, alpha=0.6,
+                  label=f"measured $y_m$ (noise {result.info.noise_std_m * 100:g} cm std)")
+    ax_a.plot(t, sig["y_g"], "k--", lw=1.2, drawstyle="steps-post", label="task $y_g$")
+    ax_a.plot(t, sig["y"], "C0", lw=1.5, label="position $y$")
     ax_a.set_ylabel("vertical position y (m, up)")
     ax_a.set_title("a - given and actual values of the controlled variable")
-    ax_a.legend(loc="best")
+    _legend_outside(ax_a)
     ax_a.grid(alpha=0.3)
-    ax_b.plot(t, result["u"], "C3", lw=1.4, label="control $u$ (1)")
-    ax_b.fill_between(t, -1.05, 1.05, where=result["saturated"] > 0.5, color="C3", alpha=0.12,
-                      step="post", label="saturated")
+
+    if np.isfinite(sig["saturated"]).any():
+        ax_b.fill_between(t, -1.05, 1.05, where=sig["saturated"] > 0.5, color="C3", alpha=0.12,
+                          step="post", lw=0, label="saturated")
+    _plot_u(ax_b, t, sig["u"], "C3", "control $u$")
     ax_b.set_ylim(-1.1, 1.1)
-    ax_b.set_xlabel("time t (s)")
     ax_b.set_ylabel("control signal u (1)")
-    ax_b.set_title("b - control signal and integrator outputs")
+    ax_b.set_title("b - control signal")
+    _legend_outside(ax_b)
     ax_b.grid(alpha=0.3)
-    # The integrators reach tens of units while u stays in [-1, 1]: own axis.
-    ax_i = ax_b.twinx()
-    ax_i.plot(t, result["chi_i"], "C2", lw=1.2, label=r"integrator $\chi_i$ (1)")
-    ax_i.plot(t, result["e_i"], "C1", lw=1.2, label="integrator $e_i$ (m s)")
-    ax_i.set_ylabel(r"$\chi_i$ (1), $e_i$ (m s)")
-    lines = ax_b.get_legend_handles_labels()
-    more = ax_i.get_legend_handles_labels()
-    ax_b.legend(lines[0] + more[0], lines[1] + more[1], loc="best", fontsize=8)
+
+    if has_int:
+        ax_c = axes[2]
+        ax_c.plot(t, sig["chi_i"], "C2", lw=1.3, label=r"$\chi_i$ (1), left axis")
+        ax_c.set_ylabel(r"integrator $\chi_i$ (1)", color="C2")
+        ax_c.tick_params(axis="y", colors="C2")
+        ax_e = ax_c.twinx()
+        ax_e.plot(t, sig["e_i"], "C1", lw=1.3, label="$e_i$ (m s), right axis")
+        ax_e.set_ylabel("integrator $e_i$ (m s)", color="C1")
+        ax_e.tick_params(axis="y", colors="C1")
+        ax_c.set_title("c - integrator outputs")
+        ax_c.grid(alpha=0.3)
+        lines = [*ax_c.get_legend_handles_labels()[0], *ax_e.get_legend_handles_labels()[0]]
+        ax_c.legend(lines, [h.get_label() for h in lines], loc="upper left",
+                    bbox_to_anchor=(1.08, 1.0), borderaxespad=0.0, fontsize=8)
+    axes[-1].set_xlabel("time t (s)")
     fig.suptitle(title)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def plot_comparison(path: Path, title: str, task_trace: tuple[np.ndarray, np.ndarray],
+                    traces: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]) -> None:
+    """Position and control of several regulators on one scenario, overlaid.
+
+    ``task_trace`` is ``(t, y_g)``; ``traces`` maps a legend label to ``(t, y, u)``.
+    """
+    plt = _pyplot()
+    fig, (ax_y, ax_u) = plt.subplots(2, 1, figsize=(10.5, 7), sharex=True)
+    ax_y.plot(*task_trace, "k--", lw=1.1, drawstyle="steps-post", label="task $y_g$")
+    for i, (label, (t, y, u)) in enumerate(traces.items()):
+        ax_y.plot(t, y, color=f"C{i}", lw=1.3, label=label)
+        _plot_u(ax_u, t, u, f"C{i}", label, lw=1.0)
+    ax_y.set_ylabel("vertical position y (m, up)")
+    ax_y.set_title("a - task and position")
+    _legend_outside(ax_y)
+    ax_y.grid(alpha=0.3)
+    ax_u.set_ylabel("control signal u (1)")
+    ax_u.set_xlabel("time t (s)")
+    ax_u.set_title("b - control signal")
+    ax_u.set_ylim(-1.1, 1.1)
+    _legend_outside(ax_u)
+    ax_u.grid(alpha=0.3)
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
     plt.close(fig)

@@ -52,12 +52,18 @@ class Scenario:
 
 _STEP = Task.paper("step")
 
+#: Wet weight of the ``payload`` scenario's 40 kg (N): an instrument package of mean
+#: density 1500 kg/m3 in sea water of 1025 kg/m3, 40 x 9.81 x (1 - 1025/1500) = 124.3 N;
+#: the vehicle can still carry it (205.7 N of upward thrust plus the tether's 18-91 N).
+PAYLOAD_WET_WEIGHT_N = round(40.0 * 9.81 * (1.0 - 1025.0 / 1500.0), 1)
+
 SCENARIOS: dict[str, Scenario] = {
     s.name: s for s in (
         Scenario("step", "paper's step-like task (22), nominal plant", _STEP),
         Scenario("harmonic", "paper's harmonic task (23), nominal plant", Task.paper("harmonic")),
-        Scenario("payload", "step task; an artifact of 40 kg captured at t = 60 s", _STEP,
-                 {"m_payload": 40.0, "t_payload": 60.0}),
+        Scenario("payload", f"step task; a payload of 40 kg, {PAYLOAD_WET_WEIGHT_N:g} N wet "
+                 "weight, captured at t = 60 s", _STEP,
+                 {"m_payload": 40.0, "W_payload": PAYLOAD_WET_WEIGHT_N, "t_payload": 60.0}),
         Scenario("current", "step task; the current drops from 1 m/s to 0 at t = 40 s", _STEP,
                  {"dv_wg": 1.0, "t_current": 40.0}),
         Scenario("thrust-loss", "step task; thruster efficiency 70 % from t = 0", _STEP,
