@@ -36,7 +36,7 @@ SPEED_LIMIT = 100.0
 
 @dataclass(frozen=True)
 class RovParameters:
-    """Every parameter of the plant; defaults are Table-1 and DESIGN.md section 4."""
+    """Every parameter of the plant; defaults and their sources in docs/model.md."""
 
     m: float = param(100.0, "kg", "ROV mass including added mass of water", gt=0.0)
     rho: float = param(1025.0, "kg/m3", "water density", gt=0.0)

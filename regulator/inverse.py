@@ -1,6 +1,6 @@
 """Baseline: the classical inverse-dynamics controller of the paper (section 4.3, u_opt).
 
-The reference model gives the desired acceleration (DESIGN.md eq. 15)::
+The reference model gives the desired acceleration (the paper's eq. 15)::
 
     y_d'' = y_g'' + (2/T_r)(y_g' - y') + (y_g - y)/T_r^2
 

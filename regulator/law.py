@@ -1,6 +1,8 @@
 """The discrete control law of local-functional minimisation with conditional integration.
 
-Continuous law (DESIGN.md section 2, paper eq. 18)::
+Continuous law (the paper's eq. 18, integrated twice from the differential law (16)
+``u'' + h u' = sigma k (e'' + (2/T_r) e' + e/T_r^2)``; the OCR copy of (20) shows
+``k/T_r`` and ``sigma k/T_r``, both missing a factor: differentiate twice to check)::
 
     u     = sigma k (e + (2/T_r) e_i) + chi_i
     e_i   = integral of e dt + e_i0

@@ -36,7 +36,7 @@ def test_alpha2_range_is_the_documented_one():
 
 @pytest.mark.parametrize("depth,expected", [(7.5, 20.0), (10.0, 40.0), (12.5, 90.0)])
 def test_tether_magnitudes(depth, expected):
-    # DESIGN.md section 4: about 20 N at 7.5 m, 40 N at 10 m, 90 N at 12.5 m, upward.
+    # The project's specification: about 20 N at 7.5 m, 40 N at 10 m, 90 N at 12.5 m, upward.
     f = tether_table(TetherConfig()).force(depth)
     assert f > 0 and f == pytest.approx(expected, rel=0.1)
 

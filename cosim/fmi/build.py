@@ -1,7 +1,7 @@
 """Build the FMUs with pythonfmu and complete their model descriptions.
 
 pythonfmu writes no units, no ``InitialUnknowns``, a fresh GUID and a timestamp on every
-build (DESIGN.md section 6). After ``pythonfmu build`` this step rewrites
+build. After ``pythonfmu build`` this step rewrites
 ``modelDescription.xml`` with a ``UnitDefinitions`` block and a unit on every Real,
 bounds where they are known, and ``ModelStructure/InitialUnknowns``; it derives the GUID
 from the archive's content and writes the archive with fixed timestamps and sorted
