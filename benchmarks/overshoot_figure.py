@@ -21,31 +21,39 @@ OUT = Path(__file__).resolve().parent.parent / "docs" / "figures" / "overshoot.p
 
 
 def main() -> None:
-    fig, axes = plt.subplots(3, 2, figsize=(11, 8.5), sharex="col")
+    fig, axes = plt.subplots(3, 2, figsize=(11, 9), sharex="col")
     for col, (name, window) in enumerate((("step", (0.0, 25.0)), ("payload", (50.0, 75.0)))):
         sc = SCENARIOS[name]
+        summary = []
         for on, style in ((False, "C3"), (True, "C0")):
             cfg = sc.config({"exit_prediction": on})
             r = run_plain(cfg, "lfm")
             m = compute_metrics(r)
-            label = (f"{'exit prediction' if on else 'paper law'}: overshoot "
-                     f"{m.overshoot_m:.3f} m, settling {m.settling_time_s:.1f} s")
-            sel = (r.time >= window[0]) & (r.time <= window[1])
+            label = "exit prediction" if on else "paper law"
+            summary.append(f"{label}: overshoot {m.overshoot_m:.3f} m, settling "
+                           f"{m.settling_time_s:.1f} s")
+            # Half-open window: the sample at the next switching instant (sign(0) = 0 in
+            # eq. 22) belongs to the next segment and would draw a spike.
+            sel = (r.time >= window[0]) & (r.time < window[1])
             t = r.time[sel]
             if not on:
-                axes[0, col].plot(t, r["y_g"][sel], "k--", lw=1, label="task $y_g$")
+                axes[0, col].plot(t, r["y_g"][sel], "k--", lw=1, drawstyle="steps-post",
+                                  label="task $y_g$")
             axes[0, col].plot(t, r["y"][sel], style, lw=1.4, label=label)
             axes[1, col].plot(t, r["u"][sel], style, lw=1.1)
             axes[2, col].plot(t, r["e_i"][sel], style, lw=1.1)
-        axes[0, col].set_title(f"{name}: {sc.description}", fontsize=9)
-        axes[0, col].legend(fontsize=7, loc="lower right")
+        axes[0, col].set_title(f"{name}, t = {window[0]:g}-{window[1]:g} s\n"
+                               + "\n".join(summary), fontsize=9)
         axes[2, col].set_xlabel("time t (s)")
     axes[0, 0].set_ylabel("y (m, up)")
     axes[1, 0].set_ylabel("u (1)")
     axes[2, 0].set_ylabel("$e_i$ (m s)")
     for ax in axes.flat:
         ax.grid(alpha=0.3)
-    fig.tight_layout()
+    handles, labels = axes[0, 0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="upper center", ncol=3, fontsize=9, frameon=False)
+    fig.suptitle(f"payload: {SCENARIOS['payload'].description}", y=0.955, fontsize=9)
+    fig.tight_layout(rect=(0, 0, 1, 0.93))
     OUT.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(OUT, dpi=100)
     print(OUT)

@@ -372,6 +372,12 @@ def _controller_names() -> tuple[str, ...]:
     return tuple(REGULATORS)
 
 
+def _controller_labels() -> dict[str, str]:
+    from cosim.regulators import REGULATORS
+
+    return {name: c.label for name, c in REGULATORS.items()}
+
+
 def _print_table(rows) -> None:
     cols = ("overshoot_m", "settling_time_s", "rms_error_m", "max_abs_error_m",
             "saturation_fraction", "steps", "wall_time_s")
@@ -421,6 +427,16 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"error: {self.prog}: {message} (see --help)\n")
 
 
+class _Formatter(argparse.ArgumentDefaultsHelpFormatter):
+    """Shows each option's default, unless its help already says it or there is none."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        if "default" in text or action.default in (None, False, [], argparse.SUPPRESS):
+            return text
+        return super()._get_help_string(action)
+
+
 def _quiet_option(p: argparse.ArgumentParser) -> None:
     p.add_argument("--quiet", "-q", action="store_true",
                    help="no progress on stderr (errors are still reported)")
@@ -446,7 +462,7 @@ def _versions() -> str:
 
 def make_parser() -> argparse.ArgumentParser:
     """The argument parser of ``python -m cosim``."""
-    fmt = argparse.ArgumentDefaultsHelpFormatter
+    fmt = _Formatter
     parser = _Parser(
         prog="python -m cosim",
         description="Depth control of a tethered ROV: LFM regulator and ROV plant as FMI 2.0 "
@@ -519,8 +535,9 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--scenario", choices=(*_scenario_names(), "all"), default="all",
                    help="scenario to run")
     p.add_argument("--controller", choices=_controller_names(), default=None,
-                   help="regulator: lfm (the paper's law), lfm-exit (with exit prediction), "
-                        "pid, inverse (default: lfm, or the --regulator FMU's own name)")
+                   help="regulator: " + "; ".join(f"{n}: {label}" for n, label in
+                                                  _controller_labels().items())
+                        + " (default: lfm, or the --regulator FMU's own name)")
     p.add_argument("--duration", type=_positive, default=100.0,
                    help="simulated time (s), a multiple of --dt")
     p.add_argument("--dt", type=_positive, default=0.001,

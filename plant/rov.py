@@ -9,8 +9,8 @@ and from ``t_payload`` on ``m + m_payload`` and ``F_b - W_payload`` replace ``m`
 once per parameter set; the step path is pure Python floats.
 
 Uncertainty parameters, all neutral by default: a payload of mass ``m_payload`` and wet
-weight ``W_payload`` captured at ``t_payload``, a thrust efficiency ``eta_T``, a change ``dv_wg`` of the current speed at
-``t_current``, and the tether length ``L_c`` itself.
+weight ``W_payload`` captured at ``t_payload``, a thrust efficiency ``eta_T``, a change
+``dv_wg`` of the current speed at ``t_current``, and the tether length ``L_c`` itself.
 """
 
 from __future__ import annotations

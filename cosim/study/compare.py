@@ -107,10 +107,10 @@ def run_comparison(fmu_dir: Path, folder: OutputFolder, *, scenarios: list[str],
                                       "wall_time_s": result.info.wall_time_s,
                                       "regulator_parameters": choice.parameters}
         if tracker is not None:
-            tracker.say(f"{progress.label}: overshoot {m.overshoot_m:6.3f} m  settling "
-                        f"{_cell(m.settling_time_s, 2, 'never'):>6} s  rms "
-                        f"{_cell(m.rms_error_m, 4):>7} m  ({result.info.wall_time_s:.1f} s, "
-                        f"{result.info.status})")
+            settling = "never" if m.settling_time_s is None else f"{m.settling_time_s:.2f} s"
+            tracker.say(f"{progress.label}: overshoot {m.overshoot_m:.3f} m, settling "
+                        f"{settling}, rms {_cell(m.rms_error_m, 4)} m "
+                        f"({result.info.wall_time_s:.1f} s, {result.info.status})")
         sl = slice(0, drawn_rows(result), _PLOT_EVERY)
         traces[r_name] = (result.time[sl], result["y"][sl], result["u"][sl], result["y_g"][sl])
         if plots and len(traces) == len(regulators):

@@ -7,9 +7,10 @@ Choices a reader of a report would otherwise trip on:
   switching instant loses its last sample in the figure: there eq. (22) gives
   sign(0) = 0, the task is ``y_g0`` for that one sample and ``u`` answers it, which draws
   a vertical spike that looks like a bug (the CSV keeps the sample);
-* a control signal that chatters (measurement noise makes ``u`` change direction
-  hundreds of times a second) is drawn faint, with its mean over a moving window of
-  :data:`SMOOTH_S` on top, so that its level and envelope can be read;
+* a control signal that chatters (measurement noise makes ``u`` travel hundreds of
+  units a second) is drawn faint, with its mean over a moving window of
+  :data:`SMOOTH_S` on top, so that its level and envelope can be read; with several
+  regulators overlaid only the means are drawn;
 * ``chi_i`` (1) and ``e_i`` (m s) differ by two orders of magnitude: each has its own axis;
 * legends sit outside the axes, never on the traces.
 """
@@ -26,9 +27,9 @@ __all__ = ["SMOOTH_S", "chatters", "drawn_rows", "moving_mean", "plot_comparison
 
 #: Window of the moving mean drawn over a chattering control signal (s).
 SMOOTH_S = 0.5
-#: A control signal chatters when it changes direction on more than this fraction of
-#: its samples (the noise scenario: about 0.45 at 1 ms; a clean run: below 0.01).
-_CHATTER = 0.05
+#: A control signal chatters when its total variation exceeds this (1/s): the noise
+#: scenario's LFM and PID runs travel 300-350 per second, every clean run and the
+#: inverse-dynamics one (which reads the exact speed) at most 2.
 
 
 def _pyplot():
@@ -40,13 +41,15 @@ def _pyplot():
     return plt
 
 
-def chatters(u: np.ndarray) -> bool:
-    """Whether ``u`` changes direction on more than 5 % of its samples."""
-    d = np.diff(u[np.isfinite(u)])
-    if len(d) < 3:
+_CHATTER = 20.0
+
+
+def chatters(t: np.ndarray, u: np.ndarray) -> bool:
+    """Whether ``u`` travels more than 20 units a second (its total variation)."""
+    ok = np.isfinite(u)
+    if ok.sum() < 3 or t[-1] <= t[0]:
         return False
-    turns = np.count_nonzero(np.sign(d[1:]) * np.sign(d[:-1]) < 0)
-    return turns > _CHATTER * len(d)
+    return float(np.abs(np.diff(u[ok])).sum()) / float(t[-1] - t[0]) > _CHATTER
 
 
 def moving_mean(t: np.ndarray, x: np.ndarray, window_s: float = SMOOTH_S) -> np.ndarray:
@@ -75,10 +78,12 @@ def _legend_outside(ax, **kw) -> None:
               **kw)
 
 
-def _plot_u(ax, t: np.ndarray, u: np.ndarray, color: str, label: str, lw: float = 1.3) -> None:
-    """``u`` itself, or faint with its moving mean on top when it chatters."""
-    if chatters(u):
-        ax.plot(t, u, color=color, lw=0.3, alpha=0.25, label=f"{label}, raw")
+def _plot_u(ax, t: np.ndarray, u: np.ndarray, color: str, label: str, lw: float = 1.3,
+            raw: bool = True) -> None:
+    """``u`` itself, or its moving mean (on the raw one drawn faint) when it chatters."""
+    if chatters(t, u):
+        if raw:
+            ax.plot(t, u, color=color, lw=0.3, alpha=0.25, label=f"{label}, raw")
         ax.plot(t, moving_mean(t, u), color=color, lw=lw, label=f"{label}, {SMOOTH_S:g} s mean")
     else:
         ax.plot(t, u, color=color, lw=lw, label=label)
@@ -149,14 +154,16 @@ def plot_comparison(path: Path, title: str, task_trace: tuple[np.ndarray, np.nda
     ax_y.plot(*task_trace, "k--", lw=1.1, drawstyle="steps-post", label="task $y_g$")
     for i, (label, (t, y, u)) in enumerate(traces.items()):
         ax_y.plot(t, y, color=f"C{i}", lw=1.3, label=label)
-        _plot_u(ax_u, t, u, f"C{i}", label, lw=1.0)
+        _plot_u(ax_u, t, u, f"C{i}", label, lw=1.0, raw=False)
     ax_y.set_ylabel("vertical position y (m, up)")
     ax_y.set_title("a - task and position")
     _legend_outside(ax_y)
     ax_y.grid(alpha=0.3)
     ax_u.set_ylabel("control signal u (1)")
     ax_u.set_xlabel("time t (s)")
-    ax_u.set_title("b - control signal")
+    smoothed = any(chatters(t, u) for t, _, u in traces.values())
+    ax_u.set_title("b - control signal" + (f" (a chattering u as its {SMOOTH_S:g} s moving mean; "
+                                           "raw u in each run's own figure)" if smoothed else ""))
     ax_u.set_ylim(-1.1, 1.1)
     _legend_outside(ax_u)
     ax_u.grid(alpha=0.3)
