@@ -356,6 +356,84 @@ def _compare(args: argparse.Namespace) -> int:
     return 1 if any(r.status != "completed" for r in rows) else 0
 
 
+def _campaign(args: argparse.Namespace) -> int:
+    from cosim import stopping
+    from cosim.campaign.run import prepare, report_only, run_campaign
+    from cosim.campaign.spec import CampaignSpec, load_spec, parse_derive, parse_vary
+    from cosim.errors import ConfigError, FmuError
+    from cosim.outputs import FolderBusyError
+    from cosim.progress import Counter
+
+    try:
+        kwargs = load_spec(Path(args.spec)) if args.spec else {}
+        # The command line adds to the file, and wins for a parameter both name.
+        for key, items, parse in (("vary", args.vary, parse_vary),
+                                  ("derive", args.derive, parse_derive)):
+            given = {d.target: d for d in kwargs.get(key, ())}
+            given |= {d.target: d for d in map(parse, items)}
+            kwargs[key] = tuple(given.values())
+        for key, value in (("scenarios", args.scenario), ("controllers", args.controller),
+                           ("samples", args.samples), ("design", args.design),
+                           ("seed", args.seed), ("duration", args.duration), ("dt", args.dt),
+                           ("spec_overshoot", args.spec_overshoot),
+                           ("spec_settling", args.spec_settling)):
+            if value is not None:
+                kwargs[key] = tuple(value) if isinstance(value, list) else value
+        spec = CampaignSpec(**kwargs)
+        _built_fmus(args.fmu_dir, args.quiet)
+        prepared = prepare(spec, args.fmu_dir)
+    except (ConfigError, FmuError) as exc:
+        raise CliError(str(exc)) from None
+    except TypeError as exc:  # a TOML value of the wrong kind
+        raise CliError(f"--spec {args.spec}: {exc}") from None
+    for warning in prepared.warnings:
+        print(f"warning: {warning}", file=sys.stderr)
+    out = Path(args.out) if args.out else Path("results") / "campaigns" / prepared.campaign_id
+    try:
+        if args.report:
+            summary = report_only(prepared, out)
+            outcome = None
+        else:
+            counter: list[Counter] = []
+
+            def start(todo: int, skipped: int) -> None:
+                if not args.quiet:
+                    print(f"campaign {prepared.campaign_id}: {todo + skipped} runs, {skipped} "
+                          f"already in {out}, {todo} to run", file=sys.stderr, flush=True)
+                counter.append(Counter("campaign", todo, quiet=args.quiet))
+            outcome = run_campaign(prepared, out, workers=args.workers,
+                                   scheduler=args.scheduler, on_start=start,
+                                   on_row=lambda row: counter[0](row["status"] != "completed"))
+            if counter:
+                counter[0].finish()
+            summary = outcome.summary
+    except (ConfigError, FolderBusyError) as exc:  # the folder, the results file, the scheduler
+        raise CliError(str(exc)) from None
+    except OSError as exc:
+        raise RunError(f"writing into {out} failed: {exc.strerror or exc}") from None
+    _print_campaign(summary)
+    if outcome is not None and outcome.ran:
+        ex = outcome.execution
+        print(f"ran {outcome.ran} runs ({outcome.failed} failed) on {ex.get('workers')} workers "
+              f"in {ex.get('wall_s', 0.0):.1f} s")
+    print(f"results in {out}/ (results.sqlite, runs.csv, report.md)")
+    signum = stopping.received()
+    return 128 + signum if signum is not None else 0
+
+
+def _print_campaign(summary: dict) -> None:
+    print(f"{'scenario':<12}{'controller':<10}{'runs':>6}{'failed':>7}{'P(spec)':>9}"
+          f"{'P(5 cm)':>9}{'overshoot p50':>15}{'settling p50':>14}")
+    for scenario, by_ctrl in summary["groups"].items():
+        for ctrl, g in by_ctrl.items():
+            o = (g["percentiles"]["overshoot_m"] or {}).get("p50")
+            s = (g["percentiles"]["settling_time_s"] or {}).get("p50")
+            print(f"{scenario:<12}{ctrl:<10}{g['runs']:>6}{g['failed']:>7}{g['p_spec']:>9.2f}"
+                  f"{g['p_end_error_within_5cm']:>9.2f}"
+                  f"{'n/a' if o is None else f'{o:.3f} m':>15}"
+                  f"{'n/a' if s is None else ('never' if s == float('inf') else f'{s:.1f} s'):>14}")
+
+
 def _scenario_names() -> tuple[str, ...]:
     return tuple(_scenarios())
 
@@ -417,6 +495,16 @@ def _count(text: str) -> int:
         raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
     if value < 1:
         raise argparse.ArgumentTypeError(f"{text!r} must be >= 1")
+    return value
+
+
+def _seed(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"{text!r} must be >= 0")
     return value
 
 
@@ -557,6 +645,50 @@ def make_parser() -> argparse.ArgumentParser:
     _fmu_dir_option(p)
     _quiet_option(p)
     p.set_defaults(func=_run)
+
+    p = sub.add_parser("campaign", help="Monte Carlo over the uncertain parameters, on Dask",
+                       formatter_class=fmt,
+                       description="Run scenarios x regulators x samples of the uncertain "
+                                   "parameters (--vary FMU.NAME=DIST, or a TOML --spec) as full "
+                                   "FMU co-simulations on a local Dask cluster or a running one; "
+                                   "results in OUT/results.sqlite (one row per run, written as "
+                                   "runs finish; a second invocation resumes), runs.csv and a "
+                                   "report. DIST: uniform:LO:HI, normal:MEAN:SD, choice:A,B,..., "
+                                   "fixed:V; FMU: plant, regulator, or run (noise_std).")
+    p.add_argument("--spec", metavar="FILE", help="campaign file (TOML, table [campaign]; "
+                   "e.g. campaigns/uncertainty.toml); the options below add to it")
+    p.add_argument("--scenario", action="append", choices=_scenario_names(),
+                   help="scenario (repeatable; default: step)")
+    p.add_argument("--controller", action="append", choices=_controller_names(),
+                   help="regulator (repeatable; default: lfm, lfm-exit, pid)")
+    p.add_argument("--vary", action="append", default=[], metavar="FMU.NAME=DIST",
+                   help="an uncertain parameter, e.g. plant.m_payload=uniform:0:60")
+    p.add_argument("--derive", action="append", default=[], metavar="FMU.NAME=F*FMU.OTHER",
+                   help="a parameter set from a varied one, e.g. "
+                        "plant.W_payload=3.107*plant.m_payload")
+    p.add_argument("--samples", type=_count, help="samples of the uncertain parameters "
+                   "(default: 10)")
+    p.add_argument("--design", choices=("lhs", "sobol", "random"),
+                   help="sampling design (default: lhs, Latin hypercube)")
+    p.add_argument("--seed", type=_seed, help="seed of the design (default: 0)")
+    p.add_argument("--duration", type=_positive, help="simulated time per run (s; default: 100)")
+    p.add_argument("--dt", type=_positive, help="communication step (s; default: 0.001)")
+    p.add_argument("--spec-overshoot", type=_positive, metavar="M",
+                   help="overshoot a run must not exceed to meet the spec (m; default: 0.05)")
+    p.add_argument("--spec-settling", type=_positive, metavar="S",
+                   help="settling time a run must not exceed to meet the spec (s; default: 20)")
+    where = p.add_mutually_exclusive_group()
+    where.add_argument("--workers", type=_count, help="worker processes of the local cluster "
+                       "(default: one per core)")
+    where.add_argument("--scheduler", metavar="ADDRESS",
+                       help="a running Dask scheduler, e.g. tcp://10.0.0.5:8786 (default: a "
+                            "local cluster)")
+    p.add_argument("--out", help="output folder (default: results/campaigns/CAMPAIGN_ID)")
+    p.add_argument("--report", action="store_true",
+                   help="only write the report from the results file in --out; run nothing")
+    _fmu_dir_option(p)
+    _quiet_option(p)
+    p.set_defaults(func=_campaign)
 
     p = sub.add_parser("compare", help="every regulator on every scenario: table and figures",
                        formatter_class=fmt,

@@ -32,7 +32,7 @@ import regulator.signals as rs
 from cosim import stopping
 from cosim.config import RunConfig, is_multiple
 from cosim.errors import ConfigError, InterfaceError, OverrideError
-from cosim.fmi.instance import FmuInstance, Port, check_ports, describe
+from cosim.fmi.instance import FmuInstance, InstancePool, Port, check_ports, describe
 from cosim.metrics import MetricsAccumulator
 from cosim.noise import MeasurementNoise
 from cosim.progress import Progress, Tracker
@@ -210,6 +210,7 @@ def run_cosimulation(
     csv_path: Path | None = None,
     progress: Progress | bool = False,
     keep_rows: int | None = None,
+    pool: InstancePool | None = None,
 ) -> SimulationResult:
     """Run the closed loop and return what was computed.
 
@@ -228,6 +229,10 @@ def run_cosimulation(
         Rows kept in memory in ``result.data``: all recorded rows (default), at most
         about this many evenly spaced ones (for figures of long runs), or none (0). The
         metrics see every step in any case.
+    pool : InstancePool, optional
+        Take the instances from this pool and give them back after the run (a campaign
+        worker's many runs): every parameter is then set, its start value unless
+        ``config`` overrides it, so that nothing of an earlier run carries over.
 
     Returns
     -------
@@ -246,10 +251,21 @@ def run_cosimulation(
     plan = check_run(regulator_fmu, plant_fmu, config)
     stop: _Stop | None = None
     with stopping.deferred(), ExitStack() as stack:
-        reg = stack.enter_context(FmuInstance(regulator_fmu, "regulator", plan.regulator_md))
-        pl = stack.enter_context(FmuInstance(plant_fmu, "plant", plan.plant_md))
-        reg.instantiate(config.t0, plan.regulator_parameters)
-        pl.instantiate(config.t0, plan.plant_parameters)
+        if pool is None:
+            reg = stack.enter_context(FmuInstance(regulator_fmu, "regulator", plan.regulator_md))
+            pl = stack.enter_context(FmuInstance(plant_fmu, "plant", plan.plant_md))
+            reg.instantiate(config.t0, plan.regulator_parameters)
+            pl.instantiate(config.t0, plan.plant_parameters)
+        else:
+            def give_back(inst: FmuInstance) -> None:
+                pool.release(inst, healthy=stop is not None and stop.status is RunStatus.COMPLETED)
+            reg = pool.acquire(regulator_fmu, "regulator", plan.regulator_md, config.t0,
+                               _every_parameter(plan.regulator_md, "regulator",
+                                                plan.regulator_parameters))
+            stack.callback(give_back, reg)
+            pl = pool.acquire(plant_fmu, "plant", plan.plant_md, config.t0,
+                              _every_parameter(plan.plant_md, "plant", plan.plant_parameters))
+            stack.callback(give_back, pl)
         rec = _Recorder(config, keep_rows, "saturated" in plan.regulator_optional)
         t_wall = time.perf_counter()
         try:
@@ -278,6 +294,15 @@ def run_cosimulation(
                                  and config.task.ends_segment(info.t_end_s))
     data = rec.data()
     return SimulationResult(data=data, n=len(data), info=info, metrics=metrics)
+
+
+def _every_parameter(md: ModelDescription, role: str,
+                     overrides: dict[str, Any]) -> dict[str, Any]:
+    """Every parameter's start value (converted to its type), with ``overrides`` on top."""
+    variables = {v.name: v for v in md.modelVariables}
+    starts = {n: v.start for n, v in variables.items()
+              if v.causality == "parameter" and v.start is not None}
+    return _coerce(variables, role, starts) | overrides
 
 
 def _reporter(progress: Progress | bool, config: RunConfig) -> Progress | None:

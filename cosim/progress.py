@@ -14,7 +14,7 @@ import time
 from collections.abc import Callable
 from typing import TextIO
 
-__all__ = ["Progress", "Tracker", "format_seconds"]
+__all__ = ["Counter", "Progress", "Tracker", "format_seconds"]
 
 
 def format_seconds(s: float) -> str:
@@ -133,3 +133,52 @@ class Progress:
                 tr.say(f"{self.label}: {k * self.dt:.4g} s simulated in {format_seconds(stepping)} "
                    f"({_factor(k * self.dt / max(stepping, 1e-9))} real time; "
                    f"{format_seconds(now - self.created)} with start-up)")
+
+
+class Counter:
+    """Progress of a command made of many whole runs (a campaign): runs done of
+    ``total``, failures, rate and ETA; in place on a terminal, a line at most every
+    ``plain_every`` seconds otherwise, nothing when quiet."""
+
+    def __init__(self, label: str, total: int, *, quiet: bool = False,
+                 stream: TextIO | None = None, tty: bool | None = None,
+                 plain_every: float = 10.0, clock: Callable[[], float] = time.monotonic) -> None:
+        self.label, self.total = label, total
+        self.quiet, self.stream = quiet, stream if stream is not None else sys.stderr
+        self.tty = self.stream.isatty() if tty is None else tty
+        self.plain_every, self.clock = plain_every, clock
+        self.start = self.last = clock()
+        self.done = self.failed = 0
+
+    def line(self, now: float) -> str:
+        """The progress text at clock time ``now``."""
+        elapsed = max(now - self.start, 1e-9)
+        text = f"{self.label}: {self.done}/{self.total} runs"
+        if self.failed:
+            text += f" ({self.failed} failed)"
+        if self.done:
+            rate = self.done / elapsed
+            text += (f", {rate * 60:.3g} runs/min, ETA "
+                     f"{format_seconds((self.total - self.done) / rate)}")
+        return text
+
+    def __call__(self, failed: bool = False) -> None:
+        """One more run finished."""
+        self.done += 1
+        self.failed += failed
+        if self.quiet:
+            return
+        now = self.clock()
+        if self.tty:
+            self.stream.write("\r\x1b[K" + self.line(now))
+            self.stream.flush()
+        elif now - self.last >= self.plain_every or self.done == self.total:
+            self.last = now
+            self.stream.write(self.line(now) + "\n")
+            self.stream.flush()
+
+    def finish(self) -> None:
+        """End the line on a terminal."""
+        if not self.quiet and self.tty:
+            self.stream.write("\r\x1b[K" + self.line(self.clock()) + "\n")
+            self.stream.flush()

@@ -33,6 +33,7 @@ __all__ = [
     "MAX_FMU_MEMBERS",
     "FmuError",
     "FmuInstance",
+    "InstancePool",
     "InterfaceError",
     "Port",
     "RawCalls",
@@ -215,6 +216,7 @@ class FmuInstance:
         self.path = Path(path)
         self.name = instance_name
         self.log: list[str] = []
+        self.pool_key: tuple[str, str, str] | None = None
         self._slave: FMU2Slave | None = None
         self._initialized = False
         self.md = md if md is not None else describe(self.path)  # md: already checked
@@ -265,6 +267,21 @@ class FmuInstance:
         self._slave = slave
         self._call(lambda: slave.instantiate(callbacks=self._callbacks, loggingOn=False),
                    "fmi2Instantiate")
+        self._initialize(start_time, parameters)
+
+    def reinitialize(self, start_time: float, parameters: dict[str, float | bool | int]) -> None:
+        """Terminate, ``fmi2Reset`` and initialize again: a new run in the same instance,
+        without extracting or loading anything (a campaign worker's runs)."""
+        slave = self._slave
+        if self._initialized:
+            self._initialized = False
+            self._call(slave.terminate, "fmi2Terminate")
+        self.log.clear()
+        self._call(slave.reset, "fmi2Reset")
+        self._initialize(start_time, parameters)
+
+    def _initialize(self, start_time: float, parameters: dict[str, float | bool | int]) -> None:
+        slave = self._slave
         self._call(lambda: slave.setupExperiment(startTime=start_time), "fmi2SetupExperiment")
         self._call(slave.enterInitializationMode, "fmi2EnterInitializationMode")
         reals = {n: float(v) for n, v in parameters.items() if self.variables[n].type == "Real"}
@@ -333,6 +350,60 @@ class FmuInstance:
             shutil.rmtree(self._dir, ignore_errors=True)
 
     def __enter__(self) -> FmuInstance:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+class InstancePool:
+    """Instantiated FMUs kept between the runs of one process (a campaign's worker).
+
+    :meth:`acquire` gives an instance of the FMU at ``path`` initialized with
+    ``parameters``: one kept from an earlier run, reset with ``fmi2Reset`` (nothing
+    extracted or loaded again), or a new one. ``parameters`` must then name every
+    parameter, so that nothing an earlier run set carries over. :meth:`release` keeps
+    an instance whose run went well and closes any other. Use as a context manager;
+    on exit every kept instance is closed and its folder removed.
+    """
+
+    def __init__(self) -> None:
+        self._free: dict[tuple[str, str, str], FmuInstance] = {}
+        self.reused = 0  # instances given out again, for the campaign's report
+
+    def acquire(self, path: Path, role: str, md: ModelDescription, start_time: float,
+                parameters: dict[str, float | bool | int]) -> FmuInstance:
+        """An initialized instance; raises :class:`FmuError` as :meth:`FmuInstance.instantiate`."""
+        key = (str(Path(path).resolve()), role, md.guid)
+        inst = self._free.pop(key, None)
+        try:
+            if inst is None:
+                inst = FmuInstance(path, role, md)
+                inst.pool_key = key
+                inst.instantiate(start_time, parameters)
+            else:
+                inst.reinitialize(start_time, parameters)
+                self.reused += 1
+        except BaseException:
+            if inst is not None:
+                inst.close()
+            raise
+        return inst
+
+    def release(self, inst: FmuInstance, healthy: bool) -> None:
+        """Keep ``inst`` for the next run if ``healthy``, else close it."""
+        if healthy and inst.pool_key not in self._free:
+            self._free[inst.pool_key] = inst
+        else:
+            inst.close()
+
+    def close(self) -> None:
+        """Close every kept instance."""
+        while self._free:
+            _, inst = self._free.popitem()
+            inst.close()
+
+    def __enter__(self) -> InstancePool:
         return self
 
     def __exit__(self, *exc) -> None:

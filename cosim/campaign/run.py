@@ -1,0 +1,168 @@
+"""A whole campaign: check everything, hold the output folder, run what is not done yet,
+export and report.
+
+Everything that can be checked is checked before any run: the specification, every
+varied name against the FMUs' parameters (listing the valid ones), every range against
+the declared one, one configuration of every scenario and regulator through the
+master's own checks, the output folder (held by flock: a second campaign into it is
+refused) and the results file (damaged, or another campaign's: refused).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from collections.abc import Callable
+from contextlib import ExitStack
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from cosim import stopping
+from cosim.campaign.execution import FmuBlob, make_tasks, run_config, run_tasks
+from cosim.campaign.report import write_report
+from cosim.campaign.sampling import samples
+from cosim.campaign.spec import CampaignSpec, check_against
+from cosim.campaign.store import ResultStore
+from cosim.outputs import OutputFolder
+
+__all__ = ["DB_NAME", "CampaignOutcome", "prepare", "report_only", "run_campaign"]
+
+DB_NAME = "results.sqlite"
+
+
+@dataclass(frozen=True)
+class CampaignOutcome:
+    """What a campaign did.
+
+    Attributes
+    ----------
+    campaign_id : str
+        Content hash of the specification and the FMUs.
+    total, skipped, ran, failed : int
+        Runs of the campaign, already in the results file, run now, failed among those.
+    execution : dict
+        What the execution measured (workers, wall time, worker deaths), empty if
+        nothing ran.
+    summary : dict
+        The report's numbers.
+    """
+
+    campaign_id: str
+    total: int
+    skipped: int
+    ran: int
+    failed: int
+    execution: dict[str, Any]
+    summary: dict[str, Any]
+
+
+@dataclass(frozen=True)
+class _Prepared:
+    spec: CampaignSpec
+    campaign_id: str
+    fmus: dict[str, Path]  # FMU name -> file (the regulators' and "RovPlant")
+    warnings: list[str]
+
+
+def prepare(spec: CampaignSpec, fmu_dir: Path) -> _Prepared:
+    """Check the campaign against its FMUs; raises ConfigError or FmuError."""
+    from cosim.fmi.instance import describe
+    from cosim.master import check_run
+    from cosim.regulators import REGULATORS
+
+    spec.validate()
+    fmus = {REGULATORS[c].fmu: Path(fmu_dir) / f"{REGULATORS[c].fmu}.fmu"
+            for c in spec.controllers}
+    fmus["RovPlant"] = Path(fmu_dir) / "RovPlant.fmu"
+    mds = {name: describe(path) for name, path in fmus.items()}
+
+    def params(md):
+        return {v.name: v for v in md.modelVariables if v.causality == "parameter"}
+    warnings: list[str] = []
+    for c in spec.controllers:
+        for w in check_against(spec, {"plant": params(mds["RovPlant"]),
+                                      "regulator": params(mds[REGULATORS[c].fmu])}):
+            if w not in warnings:
+                warnings.append(w)
+    # The medians: a normal that can leave its parameter's range is only a warning.
+    middle = {d.target: float(d.value(0.5)) for d in spec.vary}
+    middle |= {d.target: d.factor * middle[d.source] for d in spec.derive}
+    for task in make_tasks(spec, [middle], {}):
+        check_run(fmus[REGULATORS[task.controller].fmu], fmus["RovPlant"], run_config(task))
+    key = {"spec": spec.campaign_id, "fmus": {n: md.guid for n, md in sorted(mds.items())}}
+    cid = hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:16]
+    return _Prepared(spec, cid, fmus, warnings)
+
+
+def _spec_record(p: _Prepared) -> dict:
+    return p.spec.as_dict() | {"campaign_id": p.campaign_id}
+
+
+def run_campaign(prepared: _Prepared, out: Path, *, workers: int | None = None,
+                 scheduler: str | None = None,
+                 on_start: Callable[[int, int], None] = lambda todo, skipped: None,
+                 on_row: Callable[[dict], None] = lambda row: None) -> CampaignOutcome:
+    """Run the campaign into ``out`` (``results.sqlite``, ``runs.csv``, the report).
+
+    Completed and failed runs already in the results file are not run again; a stop
+    signal ends it after the rows that arrived (those in flight are lost).
+    ``on_start(todo, skipped)`` is called once the results file is open, ``on_row(row)``
+    for each run as it finishes.
+    """
+    spec = prepared.spec
+    guids = {}
+    from cosim.fmi.instance import describe
+
+    for name, path in prepared.fmus.items():
+        guids[name] = describe(path).guid
+    tasks = make_tasks(spec, samples(spec), guids)
+    with ExitStack() as stack:
+        folder = stack.enter_context(OutputFolder(out))
+        store = stack.enter_context(ResultStore(folder.path / DB_NAME, prepared.campaign_id,
+                                                _spec_record(prepared), spec.columns))
+        done = store.done()
+        todo = [t for t in tasks if t.run_id not in done]
+        on_start(len(todo), len(tasks) - len(todo))
+        failed = 0
+        execution: dict[str, Any] = {}
+        if todo:
+            from cosim.regulators import REGULATORS
+
+            blobs = {REGULATORS[c].fmu: FmuBlob.read(prepared.fmus[REGULATORS[c].fmu])
+                     for c in spec.controllers}
+
+            def arrived(task, row):
+                nonlocal failed
+                store.add(row | {"campaign_id": prepared.campaign_id})
+                failed += row["status"] != "completed"
+                on_row(row)
+            execution = run_tasks(todo, blobs, FmuBlob.read(prepared.fmus["RovPlant"]), arrived,
+                                  workers=workers, scheduler=scheduler,
+                                  should_stop=lambda: stopping.received() is not None)
+        summary = _export_and_report(folder, store, prepared)
+    return CampaignOutcome(prepared.campaign_id, len(tasks), len(tasks) - len(todo),
+                           execution.get("rows", 0), failed, execution, summary)
+
+
+def _export_and_report(folder: OutputFolder, store: ResultStore, prepared: _Prepared) -> dict:
+    store.export_csv(folder.stage("runs.csv"))
+    store.export_parquet(folder.stage("runs.parquet"))
+    folder.commit("runs")
+    summary = write_report(store.rows(), _spec_record(prepared), prepared.spec.columns,
+                           folder.stage)
+    folder.commit("report")
+    return summary
+
+
+def report_only(prepared: _Prepared, out: Path) -> dict:
+    """Write the report of the campaign in ``out`` from its results file; run nothing."""
+    from cosim.errors import ConfigError
+
+    db = Path(out) / DB_NAME
+    if not db.is_file():
+        raise ConfigError(f"--report: {db} does not exist; run the campaign first")
+    with OutputFolder(out) as folder, ResultStore(db, prepared.campaign_id,
+                                                  _spec_record(prepared),
+                                                  prepared.spec.columns) as store:
+        return _export_and_report(folder, store, prepared)
