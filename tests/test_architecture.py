@@ -68,8 +68,11 @@ ROOT = Path(__file__).resolve().parent.parent
 #: the studies; the FMI side is never the caller of the run path or the studies.
 FORBIDDEN = {
     "regulator": ("cosim",), "plant": ("cosim",), "task": ("cosim",), "paramspec": ("cosim",),
-    "cosim": ("cosim.study",),
-    "cosim/fmi": ("cosim.study", "cosim.master", "cosim.cli", "cosim.plainloop"),
+    "cosim": ("cosim.study", "cosim.campaign"),
+    "cosim/fmi": ("cosim.study", "cosim.campaign", "cosim.master", "cosim.cli",
+                  "cosim.plainloop"),
+    "cosim/study": ("cosim.cli", "cosim.campaign"),
+    "cosim/campaign": ("cosim.cli",),
 }
 #: The CLI is the top layer: it may import everything.
 TOP = {"cosim/cli.py", "cosim/__main__.py"}

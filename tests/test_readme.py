@@ -24,8 +24,8 @@ def workdir(fmu_dir, tmp_path_factory):
     return d
 
 
-def test_the_readme_has_the_four_hosts():
-    assert set(SNIPPETS) == {"fmpy", "libcosimpy", "ecospy", "c-host"}
+def test_the_readme_has_its_tested_snippets():
+    assert set(SNIPPETS) == {"fmpy", "libcosimpy", "ecospy", "c-host", "campaign"}
 
 
 @pytest.mark.parametrize("name", sorted(SNIPPETS))
@@ -38,6 +38,13 @@ def test_snippet_runs(workdir, name):
     out = subprocess.run(cmd, cwd=workdir, capture_output=True, text=True, timeout=600, env=env)
     assert out.returncode == 0, out.stdout + out.stderr
     assert out.stdout.strip(), "the snippet printed nothing"
+    if name == "campaign":
+        import sqlite3
+
+        with sqlite3.connect(workdir / "results/campaigns/small/results.sqlite") as db:
+            status = [r[0] for r in db.execute("SELECT status FROM runs")]
+        assert status == ["completed"] * 12
+        return
     depths = [float(line.split(":")[1].split()[0]) for line in out.stdout.strip().splitlines()]
     if name == "fmpy":
         # Open loop from 10 m at u = 0 (the thruster's dead zone): the tether's 41.5 N
