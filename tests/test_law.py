@@ -155,10 +155,14 @@ def test_exit_prediction_leaves_saturation_on_the_reference_tail():
     # sliding relation e' + (2/T_r) e + e_i/T_r^2 = h u_hold/k for e' = -0.5 m/s, with
     # u_hold = 0 (never unsaturated before) minus the margin du_exit.
     assert u == 1.0 and trace[first - 1][2] == 1.0
-    e_i, chi_i = law_state_after = trace[first + 1][5]
+    e_i, chi_i = trace[first + 1][5]  # the state after the exit sample's integration
     e_i_expected = p.T_r ** 2 * (p.h * (0.0 - p.du_exit) / p.k + 0.5 - 2.0 * e / p.T_r)
     assert e_i == pytest.approx(e_i_expected + e * p.T_delta, rel=1e-6)
-    assert chi_i == pytest.approx(law_state_after[1])
+    # Bumpless by hand: chi_i re-initialised so that u_hat = sigma k (e + (2/T_r) e_i)
+    # + chi_i equals u (sigma = +1), then one Euler step of chi = (k/T_r^2) e_i - h u.
+    chi_reinit = u - p.k * e - 2.0 * p.k / p.T_r * e_i_expected
+    chi_expected = chi_reinit + (p.k / p.T_r ** 2 * e_i_expected - p.h * u) * p.T_delta
+    assert chi_i == pytest.approx(chi_expected, rel=1e-9, abs=1e-9)
     assert trace[-1][4] == 1  # one exit per transient
 
 

@@ -89,13 +89,33 @@ def test_rk4_against_solve_ivp():
     assert worst < 1e-6
 
 
+def _direct_force(cfg: TetherConfig, depth: float) -> float:
+    """The shooting solution at ``depth`` (m), continued from near the taut end upward in
+    0.5 m steps (the table is not used)."""
+    guess, d = None, cfg.taut_depth - 0.3
+    while d > depth:
+        sol = solve_tether(cfg, d, guess)
+        guess = (sol.tension_stern, sol.theta_stern)
+        d -= 0.5
+    return solve_tether(cfg, depth, guess).F_c
+
+
 def test_uncertainty_parameters_are_neutral_by_default():
-    a, b = RovModel(), RovModel(RovParameters(m_payload=0.0, eta_T=1.0, dv_wg=0.0))
-    for m in (a, b):
-        m.set_input(-0.3)
-        for k in range(2000):
-            m.advance(k * 0.001, 0.001)
-    assert (a.y, a.v) == (b.y, b.v)
+    """With the defaults the outputs are eq. (21) by hand, before and after the times
+    the payload and the current would switch: m = 100 kg, F_b = 0, full thrust, the
+    body drag -0.5 rho k_h S |v| v, and the tether force of the direct solution at 10 m
+    (not the table) for the one flow of 1.5 - (-1) = 2.5 m/s."""
+    model = RovModel()
+    thruster = Thruster()
+    direct = _direct_force(RovParameters().tether(2.5), 10.0)
+    for t in (0.0, 45.0, 70.0):  # t_current = 40 s, t_payload = 60 s
+        model.t, model.y, model.v = t, -10.0, 0.2
+        model.set_input(-0.3)
+        F_h = -0.5 * 1025.0 * 1.5 * 0.5 * 0.2 * 0.2  # = -15.375 N
+        assert model.F_h == pytest.approx(F_h, rel=1e-12)
+        assert model.F_p == thruster.force(-0.3, 0.2)
+        assert model.F_c == pytest.approx(direct, rel=1e-3)  # the table's 0.1 %
+        assert model.a == pytest.approx((model.F_p + F_h + model.F_c) / 100.0, rel=1e-12)
 
 
 def test_payload_current_and_efficiency_act_when_set():
@@ -110,6 +130,10 @@ def test_payload_current_and_efficiency_act_when_set():
     pay.y, pay.v = base.y, base.v
     pay.evaluate()
     assert pay.a == pytest.approx(base.a * 100.0 / 140.0)  # same force, heavier
+    wet = RovModel(RovParameters(m_payload=40.0, W_payload=124.3, t_payload=0.5))
+    wet.t, wet.y, wet.v, wet.u = 1.0, base.y, base.v, base.u
+    wet.evaluate()
+    assert wet.a == pytest.approx((base.a * 100.0 - 124.3) / 140.0)  # and its weight down
     assert cur.F_c == pytest.approx(base.F_c * (1.5 / 2.5) ** 2, rel=0.02)  # drag ~ U^2
     assert eff.F_p == pytest.approx(0.7 * Thruster().force(0.5, eff.v))
 

@@ -47,6 +47,24 @@ def test_outputs_equal_the_plain_model(plant_fmu, params):
             model.advance(k * 0.001, 0.001)
 
 
+def test_the_fmus_outputs_obey_eq_21_by_hand(plant_fmu):
+    """Independent of the bundled model: on the FMU's own outputs, the drag is
+    -0.5 rho k_h S |v| v (Table-1: 1025 kg/m3, 1.5, 0.5 m2), opposes the motion, and
+    m a = F_p + F_h + F_c with m = 100 kg and F_b = 0."""
+    with open_slave(plant_fmu) as (s, vr):
+        out_vr = [vr[x] for x in OUT]
+        seen_up = seen_down = False
+        for k in range(6000):
+            s.setReal([vr["u"]], [1.0 if k < 3000 else -1.0])
+            _, v, a, F_p, F_h, F_c = s.getReal(out_vr)
+            assert F_h == pytest.approx(-0.5 * 1025.0 * 1.5 * 0.5 * abs(v) * v, rel=1e-12, abs=1e-12)
+            assert a == pytest.approx((F_p + F_h + F_c) / 100.0, rel=1e-12, abs=1e-12)
+            seen_up |= v > 0.1 and F_h < 0
+            seen_down |= v < -0.1 and F_h > 0
+            s.doStep(k * 0.001, 0.001)
+        assert seen_up and seen_down
+
+
 def test_any_step_size_uses_internal_substeps(plant_fmu):
     fine = RovModel()
     with open_slave(plant_fmu) as (s, vr):

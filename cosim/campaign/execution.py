@@ -237,7 +237,9 @@ def run_tasks(tasks: list[RunTask], regulator_blobs: dict[str, FmuBlob], plant: 
             from dask.distributed import Client
 
             n = workers or os.cpu_count() or 1
-            local = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="cosim_dask_")))
+            # cosim_<pid>_: a later run removes it if this process is killed.
+            local = Path(stack.enter_context(tempfile.TemporaryDirectory(
+                prefix=f"cosim_{os.getpid()}_dask_")))
             cluster = stack.enter_context(LocalCluster(
                 n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
                 silence_logs=logging.ERROR, local_directory=str(local)))
