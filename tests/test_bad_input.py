@@ -242,8 +242,12 @@ def test_cli_bad_input(tmp_path, regulator_fmu, plant_fmu, monkeypatch):
                           "--set", "regulator.k=-3"), "parameter k = -3.0")
     _one_line_exit_2(_cli("run", "--duration", "-1"), "--duration")
     _one_line_exit_2(_cli("run", "--dt", "abc"), "--dt")
-    if os.geteuid() != 0:  # root can write anywhere
+    if os.geteuid() != 0:  # root can write anywhere: the two cases below work as root too
         _one_line_exit_2(_cli("run", "--out", str(ro), "--duration", "0.01"), "not writable")
+    a_file = tmp_path / "a_file"
+    a_file.write_text("not a folder\n")
+    _one_line_exit_2(_cli("run", "--out", str(a_file), "--duration", "0.01"), "not writable")
+    assert a_file.read_text() == "not a folder\n"
     _one_line_exit_2(_cli("run", "--out", "/proc/forbidden", "--duration", "0.01"), "not writable")
 
 
