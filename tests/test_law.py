@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 
 from paramspec import ParameterError
@@ -187,3 +188,41 @@ def test_exit_prediction_window_must_hold_two_periods():
         LfmRegulator(LfmParameters(exit_prediction=True, T_w=0.001))
     with pytest.raises(ParameterError, match="exit_prediction"):
         LfmRegulator(LfmParameters(exit_prediction=1.0))
+
+
+def test_the_law_is_its_transfer_function_on_a_driven_run():
+    """Unsaturated, the law is linear: from (16), U/E = k (T_r s + 1)^2 / (T_r^2 s (s + h)).
+    Driven by e = A sin(w t) (y_g = e, y = 0), its output after the transient (the pole at
+    -h decays within 0.3 s; the integrator's pole at 0 leaves a constant) is a sinusoid
+    whose gain and phase are those of (a) the discrete law's transfer function, worked
+    out by hand from the difference equations below with z = exp(j w T_delta), to the
+    least-squares fit's precision, and (b) the continuous one, to within the explicit Euler step's
+    error: the pole -h lands at ln(1 - h T_delta)/T_delta, h T_delta / 2 = 1.1 % off.
+
+        e_i+ = e_i + T e,  chi_i+ = chi_i + T (k e_i / T_r^2 - h u),
+        u = k e + (2 k / T_r) e_i + chi_i
+        => U/E = (k + 2 k T / (T_r (z-1)) + k T^2 / (T_r^2 (z-1)^2)) / (1 + h T / (z-1))
+    """
+    p = LfmParameters()
+    k, h, T_r, T = p.k, p.h, p.T_r, p.T_delta
+    A, w = 1e-3, 1.0  # |u| stays below 0.01: far from the limits
+    law = LfmRegulator(p)
+    n = round(40.0 / T)
+    t = np.arange(n) * T
+    u = np.empty(n)
+    for i in range(n):
+        u[i] = law.step(A * math.sin(w * t[i]), 0.0)
+    assert not law.saturated and np.max(np.abs(u)) < 0.01
+    keep = t >= 10.0
+    basis = np.column_stack([np.sin(w * t[keep]), np.cos(w * t[keep]), np.ones(keep.sum())])
+    a, b, _ = np.linalg.lstsq(basis, u[keep], rcond=None)[0]
+    measured = complex(a, b) / A  # u = Im(G A e^{jwt}) = A (Re G sin + Im G cos)
+    z = complex(math.cos(w * T), math.sin(w * T))
+    d = z - 1
+    discrete = (k + 2 * k * T / (T_r * d) + k * T * T / (T_r * T_r * d * d)) / (1 + h * T / d)
+    s = 1j * w
+    continuous = k * (T_r * s + 1) ** 2 / (T_r ** 2 * s * (s + h))
+    assert abs(measured - discrete) <= 1e-9 * abs(discrete)  # measured: 7e-15
+    # Bounded by Euler's 1.1 % shift of -h, plus margin (measured: 0.04 %, 3e-4 rad).
+    assert abs(abs(measured) / abs(continuous) - 1) < 0.015
+    assert abs(np.angle(measured / continuous)) < 0.015

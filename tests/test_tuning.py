@@ -78,6 +78,16 @@ def test_cli_tune_plant():
     out = _cli("tune", "--plant", "--json")
     assert out.returncode == 0, out.stderr
     js = json.loads(out.stdout)
-    # The model's own map (docs/model.md): alpha_2 in about [0.297, 1.052] s^2/m.
-    assert 0.28 < js["alpha2_min"] < 0.31 and 1.0 < js["alpha2_max"] < 1.1
-    assert js["sigma"] == 1.0 and js["k_min"] < js["k"] < js["k_max"]
+    # Regression guard on the README's and docs/model.md's numbers, as printed there:
+    # alpha_2 in [0.297, 1.052] s^2/m, k in [26.3, 2966] 1/m, k = 26.4, h = 18.9 1/s.
+    assert f"{js['alpha2_min']:.3f}" == "0.297" and f"{js['alpha2_max']:.3f}" == "1.052"
+    assert f"{js['k_min']:.3g}" == "26.3" and f"{js['k_max']:.4g}" == "2966"
+    assert f"{js['k']:.3g}" == "26.4" and f"{js['h']:.3g}" == "18.9"
+    # Criteria (13), (14) by hand from the printed alpha_2 range (T_r = 2 s, c = n = 10,
+    # T_delta = 1 ms, zeta = 1): k_min = c^2 max/T_r^2, k_max = min/(n T_delta)^2,
+    # h = 2 zeta sqrt(k / min).
+    a_lo, a_hi = js["alpha2_min"], js["alpha2_max"]
+    assert js["k_min"] == pytest.approx(100 * a_hi / 4, rel=1e-12)
+    assert js["k_max"] == pytest.approx(a_lo / 1e-4, rel=1e-12)
+    assert js["h"] == pytest.approx(2 * (js["k"] / a_lo) ** 0.5, rel=1e-12)
+    assert js["sigma"] == 1.0
