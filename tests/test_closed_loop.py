@@ -43,22 +43,31 @@ def test_jacobi_equals_the_plain_models_and_differs_from_gauss_seidel(regulator_
 
 def test_step_result_is_the_papers_qualitative_result(paper_runs):
     m = compute_metrics(paper_runs["step"][0])
-    # The error is removed after each step, with a small overshoot from saturation.
-    assert 0.05 < m.overshoot_m < 1.0
-    assert len(m.segment_end_errors_m) == 4
-    assert max(m.segment_end_errors_m) < 0.02
-    assert 0.1 < m.saturation_fraction < 0.6
+    # The paper's claim, from the metric's definition: the error is removed after each
+    # of the four steps, i.e. every half-period ends settled inside its 2 % band (0.1 m
+    # of the 5 m step), and the transient overshoots (saturation winds the law up).
+    assert len(m.segment_end_errors_m) == 4 and m.settling_time_s is not None
+    assert max(m.segment_end_errors_m) < 0.1 and m.overshoot_m > 0.0
+    # Regression guards, measured 2026-12-14 (docs/results.md): overshoot 0.2192 m, end
+    # errors 0.2 / 18.0 / 2.5 / 18.0 mm, saturated 34.7 % of the time.
+    assert m.overshoot_m == pytest.approx(0.2192, abs=5e-4)
+    assert m.segment_end_errors_m == pytest.approx([0.00021, 0.01800, 0.00248, 0.01799], abs=5e-5)
+    assert m.saturation_fraction == pytest.approx(0.3468, abs=5e-4)
 
 
 def test_harmonic_is_followed_after_the_transient(paper_runs):
     res = paper_runs["harmonic"][0]
     m = compute_metrics(res)
-    assert 0.0 < m.overshoot_m < 1.0
     # With the paper's gains the law lags the task by about h T_r^2 du/dt / k
-    # (docs/results.md): about 0.1 m RMS on this plant, far below the 2.5 m amplitude.
-    assert m.rms_error_m < 0.15 and m.max_abs_error_m < 0.25
+    # (docs/results.md), far below the 2.5 m amplitude: it follows, never settles.
+    assert m.settling_time_s is None and m.max_abs_error_m < 0.1 * 2.5
+    # Regression guards, measured 2026-12-14: RMS 0.1226 m, max 0.2024 m, overshoot
+    # 0.3067 m (the first lobe), error after 30 s at most 0.2024 m.
+    assert m.rms_error_m == pytest.approx(0.1226, abs=5e-4)
+    assert m.max_abs_error_m == pytest.approx(0.2024, abs=5e-4)
+    assert m.overshoot_m == pytest.approx(0.3067, abs=5e-4)
     late = res.time > 30.0
-    assert np.max(np.abs(res["y_g"][late] - res["y"][late])) < 0.25
+    assert np.max(np.abs(res["y_g"][late] - res["y"][late])) <= m.max_abs_error_m + 1e-12
 
 
 def test_interface_errors_name_the_missing_variable(regulator_fmu, plant_fmu):

@@ -42,7 +42,8 @@ def test_tether_magnitudes(depth, expected):
 
 
 def test_tether_table_matches_the_direct_solution_between_nodes():
-    """Midpoints of every interval (the worst place for a spline) up to 5 kN: within 1 %."""
+    """Midpoints of every interval (the worst place for a spline) up to 5 kN: within the
+    0.1 % docs/model.md claims (measured worst: 0.097 %)."""
     cfg = TetherConfig()
     table = tether_table(cfg)
     guess, checked = None, 0
@@ -51,7 +52,7 @@ def test_tether_table_matches_the_direct_solution_between_nodes():
         sol = solve_tether(cfg, mid, guess)
         guess = (sol.tension_stern, sol.theta_stern)
         if table.forces[j + 1] <= 5000.0:
-            assert table.force(mid) == pytest.approx(sol.F_c, rel=0.01), mid
+            assert table.force(mid) == pytest.approx(sol.F_c, rel=1e-3), mid
             checked += 1
     assert checked > 40 and table.d_min < 2.0  # shallower, the force continues linearly
 

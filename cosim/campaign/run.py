@@ -26,7 +26,8 @@ from cosim.campaign.spec import CampaignSpec, check_against
 from cosim.campaign.store import ResultStore
 from cosim.outputs import OutputFolder
 
-__all__ = ["DB_NAME", "CampaignOutcome", "prepare", "report_only", "run_campaign"]
+__all__ = ["DB_NAME", "CampaignOutcome", "PreparedCampaign", "prepare", "report_only",
+           "run_campaign"]
 
 DB_NAME = "results.sqlite"
 
@@ -58,14 +59,29 @@ class CampaignOutcome:
 
 
 @dataclass(frozen=True)
-class _Prepared:
+class PreparedCampaign:
+    """A campaign checked against its FMUs, ready to run.
+
+    Attributes
+    ----------
+    spec : CampaignSpec
+        What to run.
+    campaign_id : str
+        Content hash of the specification and the FMUs' GUIDs.
+    fmus, guids : dict
+        FMU name (the regulators' and ``"RovPlant"``) -> file, and -> GUID.
+    warnings : list of str
+        What the checks found that does not stop the campaign.
+    """
+
     spec: CampaignSpec
     campaign_id: str
-    fmus: dict[str, Path]  # FMU name -> file (the regulators' and "RovPlant")
+    fmus: dict[str, Path]
+    guids: dict[str, str]
     warnings: list[str]
 
 
-def prepare(spec: CampaignSpec, fmu_dir: Path) -> _Prepared:
+def prepare(spec: CampaignSpec, fmu_dir: Path) -> PreparedCampaign:
     """Check the campaign against its FMUs; raises ConfigError or FmuError."""
     from cosim.fmi.instance import describe
     from cosim.master import check_run
@@ -90,16 +106,17 @@ def prepare(spec: CampaignSpec, fmu_dir: Path) -> _Prepared:
     middle |= {d.target: d.factor * middle[d.source] for d in spec.derive}
     for task in make_tasks(spec, [middle], {}):
         check_run(fmus[REGULATORS[task.controller].fmu], fmus["RovPlant"], run_config(task))
-    key = {"spec": spec.campaign_id, "fmus": {n: md.guid for n, md in sorted(mds.items())}}
+    guids = {n: md.guid for n, md in sorted(mds.items())}
+    key = {"spec": spec.campaign_id, "fmus": guids}
     cid = hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:16]
-    return _Prepared(spec, cid, fmus, warnings)
+    return PreparedCampaign(spec, cid, fmus, guids, warnings)
 
 
-def _spec_record(p: _Prepared) -> dict:
+def _spec_record(p: PreparedCampaign) -> dict:
     return p.spec.as_dict() | {"campaign_id": p.campaign_id}
 
 
-def run_campaign(prepared: _Prepared, out: Path, *, workers: int | None = None,
+def run_campaign(prepared: PreparedCampaign, out: Path, *, workers: int | None = None,
                  scheduler: str | None = None,
                  on_start: Callable[[int, int], None] = lambda todo, skipped: None,
                  on_row: Callable[[dict], None] = lambda row: None) -> CampaignOutcome:
@@ -111,12 +128,7 @@ def run_campaign(prepared: _Prepared, out: Path, *, workers: int | None = None,
     for each run as it finishes.
     """
     spec = prepared.spec
-    guids = {}
-    from cosim.fmi.instance import describe
-
-    for name, path in prepared.fmus.items():
-        guids[name] = describe(path).guid
-    tasks = make_tasks(spec, samples(spec), guids)
+    tasks = make_tasks(spec, samples(spec), prepared.guids)
     with ExitStack() as stack:
         folder = stack.enter_context(OutputFolder(out))
         store = stack.enter_context(ResultStore(folder.path / DB_NAME, prepared.campaign_id,
@@ -145,7 +157,7 @@ def run_campaign(prepared: _Prepared, out: Path, *, workers: int | None = None,
                            execution.get("rows", 0), failed, execution, summary)
 
 
-def _export_and_report(folder: OutputFolder, store: ResultStore, prepared: _Prepared) -> dict:
+def _export_and_report(folder: OutputFolder, store: ResultStore, prepared: PreparedCampaign) -> dict:
     store.export_csv(folder.stage("runs.csv"))
     store.export_parquet(folder.stage("runs.parquet"))
     folder.commit("runs")
@@ -155,7 +167,7 @@ def _export_and_report(folder: OutputFolder, store: ResultStore, prepared: _Prep
     return summary
 
 
-def report_only(prepared: _Prepared, out: Path) -> dict:
+def report_only(prepared: PreparedCampaign, out: Path) -> dict:
     """Write the report of the campaign in ``out`` from its results file; run nothing."""
     from cosim.errors import ConfigError
 
