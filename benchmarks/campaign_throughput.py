@@ -2,10 +2,12 @@
 overhead, and the fixed cost of a run on a warm worker (docs/campaigns.md).
 
 Run from the repository root, on a quiet machine: ``python benchmarks/campaign_throughput.py``
-(about 3 minutes). Three campaigns of the step task through the real FMUs, one regulator,
-varied payload (no new tether table, so no run waits for one):
+(about 3 minutes). Campaigns of the step task through the real FMUs, one regulator,
+varied payload (no new tether table after each worker's first run):
 
-1. 24 runs of 20 s on 1 worker, 2. the same on 2 workers: throughput ratio;
+1. 16 runs of 100 s (the study's length) on 1 worker, 2. the same on 2 workers:
+   throughput ratio (each worker's first run also builds the tether table, about 3.5 s,
+   a cost a longer campaign spreads thinner);
 3. overhead: 1 - (sum of the runs' wall times on their workers) / (workers x wall time);
 4. fixed cost: the runs' wall times against their steps, 5 s and 20 s runs on warm
    workers, a straight line through them; its intercept is the cost a run has whatever
@@ -44,17 +46,19 @@ def main() -> None:
     build_all(FMUS)
     with tempfile.TemporaryDirectory(prefix="campaign_bench_") as tmp:
         tmp = Path(tmp)
-        w1, rows1, all1 = campaign(24, 20.0, 1, tmp / "one")
-        w2, rows2, all2 = campaign(24, 20.0, 2, tmp / "two")
+        w1, rows1, all1 = campaign(16, 100.0, 1, tmp / "one")
+        w2, rows2, all2 = campaign(16, 100.0, 2, tmp / "two")
+        _, long_, _ = campaign(24, 20.0, 2, tmp / "long")
         _, short, _ = campaign(24, 5.0, 2, tmp / "short")
     runs1 = sum(r["wall_time_s"] for r in rows1)
     runs2 = sum(r["wall_time_s"] for r in rows2)
-    print(f"24 runs of 20 s: 1 worker {w1:.1f} s, 2 workers {w2:.1f} s: throughput x{w1 / w2:.2f}")
+    print(f"16 runs of 100 s: 1 worker {w1:.1f} s, 2 workers {w2:.1f} s: throughput "
+          f"x{w1 / w2:.2f}")
     print(f"  (whole campaign with cluster start and report: {all1:.1f} s and {all2:.1f} s)")
     print(f"overhead, 1 worker: {100 * (1 - runs1 / w1):.1f} %; 2 workers: "
           f"{100 * (1 - runs2 / (2 * w2)):.1f} %")
     # Warm runs only: each worker's first run pays the extraction and the tether table.
-    warm_long = sorted(r["wall_time_s"] for r in rows2)[: len(rows2) - 2]
+    warm_long = sorted(r["wall_time_s"] for r in long_)[: len(long_) - 2]
     warm_short = sorted(r["wall_time_s"] for r in short)[: len(short) - 2]
     a, b = statistics.median(warm_short), statistics.median(warm_long)
     per_step = (b - a) / 15_000

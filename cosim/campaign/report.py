@@ -163,6 +163,8 @@ def _figures(rows: list[dict], parameters: tuple[str, ...], stage) -> list[str]:
                 if len(x):
                     y = np.arange(1, len(finite) + 1) / len(x)  # "never" keeps its share
                     ax.step(finite, y, where="post", color=f"C{i}", label=c)
+            if unit == "m":  # millimetres to metres side by side: logarithmic above 1 mm
+                ax.set_xscale("symlog", linthresh=1e-3)
             ax.set_xlabel(f"{label} ({unit})", fontsize=8)
             ax.set_ylabel("fraction of runs", fontsize=8)
             ax.grid(alpha=0.3)
@@ -187,6 +189,8 @@ def _figures(rows: list[dict], parameters: tuple[str, ...], stage) -> list[str]:
                     sel = [r for r in rs if r["controller"] == c]
                     ax.scatter([float(r[p]) for r in sel], _values(sel, metric), s=8,
                                color=f"C{k}", alpha=0.7, label=c)
+                if metric.endswith("_m"):
+                    ax.set_yscale("symlog", linthresh=1e-3)
                 if i == len(metrics) - 1:
                     ax.set_xlabel(p, fontsize=8)
                 if j == 0:
