@@ -4,6 +4,7 @@ line of error at most, never a traceback, nothing left behind."""
 from __future__ import annotations
 
 import multiprocessing
+import os
 import signal
 import tempfile
 from pathlib import Path
@@ -23,7 +24,8 @@ CASES = [(cmd, opt, v) for cmd, opts in OPTIONS.items() for opt in opts for v in
 
 
 def _temp_folders() -> set[str]:
-    return {p.name for p in Path(tempfile.gettempdir()).glob("cosim_*")}
+    """This process's extraction folders (other test workers make theirs meanwhile)."""
+    return {p.name for p in Path(tempfile.gettempdir()).glob(f"cosim_{os.getpid()}_*")}
 
 
 @pytest.fixture
