@@ -143,6 +143,63 @@ def _markdown(summary: dict[str, Any], spec: dict, parameters: tuple[str, ...],
     return "\n".join(lines)
 
 
+def _save(fig, stage, name: str) -> str:
+    import matplotlib.pyplot as plt
+
+    fig.tight_layout()
+    fig.savefig(stage(name), dpi=90)
+    plt.close(fig)
+    return name
+
+
+def _ecdf_figure(plt, scenario: str, rs: list[dict], ctrls: list[str]):
+    fig, axes = plt.subplots(2, 3, figsize=(13, 7.5))
+    for ax, metric in zip(axes.flat, METRICS_REPORTED, strict=True):
+        label, unit = METRICS_REPORTED[metric]
+        for i, c in enumerate(ctrls):
+            x = np.sort(_values([r for r in rs if r["controller"] == c], metric))
+            x = x[~np.isnan(x)]
+            finite = x[np.isfinite(x)]
+            if len(x):
+                y = np.arange(1, len(finite) + 1) / len(x)  # "never" keeps its share
+                ax.step(finite, y, where="post", color=f"C{i}", label=c)
+        if unit == "m":  # millimetres to metres side by side: logarithmic above 1 mm
+            ax.set_xscale("symlog", linthresh=1e-3)
+        ax.set_xlabel(f"{label} ({unit})", fontsize=8)
+        ax.set_ylabel("fraction of runs", fontsize=8)
+        ax.grid(alpha=0.3)
+    axes.flat[0].legend(fontsize=8, loc="lower right")
+    fig.suptitle(f"{scenario}: empirical CDF of each metric ({len(rs)} completed runs; a "
+                 "curve below 1 at its right end: runs that never settled)")
+    return fig
+
+
+def _scatter_figure(plt, scenario: str, rs: list[dict], ctrls: list[str],
+                    parameters: tuple[str, ...]):
+    metrics = ("overshoot_m", "settling_time_s", "max_segment_end_error_m")
+    fig, axes = plt.subplots(len(metrics), len(parameters),
+                             figsize=(3.2 * len(parameters) + 1.5, 2.6 * len(metrics)),
+                             squeeze=False)
+    for i, metric in enumerate(metrics):
+        for j, p in enumerate(parameters):
+            ax = axes[i, j]
+            for k, c in enumerate(ctrls):
+                sel = [r for r in rs if r["controller"] == c]
+                ax.scatter([float(r[p]) for r in sel], _values(sel, metric), s=8,
+                           color=f"C{k}", alpha=0.7, label=c)
+            if metric.endswith("_m"):
+                ax.set_yscale("symlog", linthresh=1e-3)
+            if i == len(metrics) - 1:
+                ax.set_xlabel(p, fontsize=8)
+            if j == 0:
+                ax.set_ylabel(f"{metric}", fontsize=8)
+            ax.grid(alpha=0.3)
+    axes[0, -1].legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0))
+    fig.suptitle(f"{scenario}: metrics against the varied parameters (completed runs; "
+                 "settling 'never' not drawn)")
+    return fig
+
+
 def _figures(rows: list[dict], parameters: tuple[str, ...], stage) -> list[str]:
     import matplotlib
 
@@ -153,57 +210,11 @@ def _figures(rows: list[dict], parameters: tuple[str, ...], stage) -> list[str]:
     for scenario in sorted({r["scenario"] for r in rows}):
         rs = [r for r in rows if r["scenario"] == scenario and r["status"] == "completed"]
         ctrls = sorted({r["controller"] for r in rs})
-        fig, axes = plt.subplots(2, 3, figsize=(13, 7.5))
-        for ax, metric in zip(axes.flat, METRICS_REPORTED, strict=True):
-            label, unit = METRICS_REPORTED[metric]
-            for i, c in enumerate(ctrls):
-                x = np.sort(_values([r for r in rs if r["controller"] == c], metric))
-                x = x[~np.isnan(x)]
-                finite = x[np.isfinite(x)]
-                if len(x):
-                    y = np.arange(1, len(finite) + 1) / len(x)  # "never" keeps its share
-                    ax.step(finite, y, where="post", color=f"C{i}", label=c)
-            if unit == "m":  # millimetres to metres side by side: logarithmic above 1 mm
-                ax.set_xscale("symlog", linthresh=1e-3)
-            ax.set_xlabel(f"{label} ({unit})", fontsize=8)
-            ax.set_ylabel("fraction of runs", fontsize=8)
-            ax.grid(alpha=0.3)
-        axes.flat[0].legend(fontsize=8, loc="lower right")
-        fig.suptitle(f"{scenario}: empirical CDF of each metric ({len(rs)} completed runs; a "
-                     "curve below 1 at its right end: runs that never settled)")
-        fig.tight_layout()
-        name = f"report.ecdf-{scenario}.png"
-        fig.savefig(stage(name), dpi=90)
-        plt.close(fig)
-        names.append(name)
-        if not parameters:
-            continue
-        metrics = ("overshoot_m", "settling_time_s", "max_segment_end_error_m")
-        fig, axes = plt.subplots(len(metrics), len(parameters),
-                                 figsize=(3.2 * len(parameters) + 1.5, 2.6 * len(metrics)),
-                                 squeeze=False)
-        for i, metric in enumerate(metrics):
-            for j, p in enumerate(parameters):
-                ax = axes[i, j]
-                for k, c in enumerate(ctrls):
-                    sel = [r for r in rs if r["controller"] == c]
-                    ax.scatter([float(r[p]) for r in sel], _values(sel, metric), s=8,
-                               color=f"C{k}", alpha=0.7, label=c)
-                if metric.endswith("_m"):
-                    ax.set_yscale("symlog", linthresh=1e-3)
-                if i == len(metrics) - 1:
-                    ax.set_xlabel(p, fontsize=8)
-                if j == 0:
-                    ax.set_ylabel(f"{metric}", fontsize=8)
-                ax.grid(alpha=0.3)
-        axes[0, -1].legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0))
-        fig.suptitle(f"{scenario}: metrics against the varied parameters (completed runs; "
-                     "settling 'never' not drawn)")
-        fig.tight_layout()
-        name = f"report.scatter-{scenario}.png"
-        fig.savefig(stage(name), dpi=90)
-        plt.close(fig)
-        names.append(name)
+        names.append(_save(_ecdf_figure(plt, scenario, rs, ctrls), stage,
+                           f"report.ecdf-{scenario}.png"))
+        if parameters:
+            names.append(_save(_scatter_figure(plt, scenario, rs, ctrls, parameters), stage,
+                               f"report.scatter-{scenario}.png"))
     return names
 
 
