@@ -356,30 +356,36 @@ def _compare(args: argparse.Namespace) -> int:
     return 1 if any(r.status != "completed" for r in rows) else 0
 
 
+def _campaign_spec(args: argparse.Namespace):
+    """The campaign of ``--spec`` with the options on top: they add to the file, and win
+    for a parameter both name."""
+    from cosim.campaign.spec import CampaignSpec, load_spec, parse_derive, parse_vary
+
+    kwargs = load_spec(Path(args.spec)) if args.spec else {}
+    for key, items, parse in (("vary", args.vary, parse_vary),
+                              ("derive", args.derive, parse_derive)):
+        given = {d.target: d for d in kwargs.get(key, ())}
+        given |= {d.target: d for d in map(parse, items)}
+        kwargs[key] = tuple(given.values())
+    for key, value in (("scenarios", args.scenario), ("controllers", args.controller),
+                       ("samples", args.samples), ("design", args.design),
+                       ("seed", args.seed), ("duration", args.duration), ("dt", args.dt),
+                       ("spec_overshoot", args.spec_overshoot),
+                       ("spec_settling", args.spec_settling)):
+        if value is not None:
+            kwargs[key] = tuple(value) if isinstance(value, list) else value
+    return CampaignSpec(**kwargs)
+
+
 def _campaign(args: argparse.Namespace) -> int:
     from cosim import stopping
     from cosim.campaign.run import prepare, report_only, run_campaign
-    from cosim.campaign.spec import CampaignSpec, load_spec, parse_derive, parse_vary
     from cosim.errors import ConfigError, FmuError
     from cosim.outputs import FolderBusyError
     from cosim.progress import Counter
 
     try:
-        kwargs = load_spec(Path(args.spec)) if args.spec else {}
-        # The command line adds to the file, and wins for a parameter both name.
-        for key, items, parse in (("vary", args.vary, parse_vary),
-                                  ("derive", args.derive, parse_derive)):
-            given = {d.target: d for d in kwargs.get(key, ())}
-            given |= {d.target: d for d in map(parse, items)}
-            kwargs[key] = tuple(given.values())
-        for key, value in (("scenarios", args.scenario), ("controllers", args.controller),
-                           ("samples", args.samples), ("design", args.design),
-                           ("seed", args.seed), ("duration", args.duration), ("dt", args.dt),
-                           ("spec_overshoot", args.spec_overshoot),
-                           ("spec_settling", args.spec_settling)):
-            if value is not None:
-                kwargs[key] = tuple(value) if isinstance(value, list) else value
-        spec = CampaignSpec(**kwargs)
+        spec = _campaign_spec(args)
         _built_fmus(args.fmu_dir, args.quiet)
         prepared = prepare(spec, args.fmu_dir)
     except (ConfigError, FmuError) as exc:
@@ -394,18 +400,16 @@ def _campaign(args: argparse.Namespace) -> int:
             summary = report_only(prepared, out)
             outcome = None
         else:
-            counter: list[Counter] = []
+            counter = Counter("campaign", 0, quiet=args.quiet)
 
             def start(todo: int, skipped: int) -> None:
-                if not args.quiet:
-                    print(f"campaign {prepared.campaign_id}: {todo + skipped} runs, {skipped} "
-                          f"already in {out}, {todo} to run", file=sys.stderr, flush=True)
-                counter.append(Counter("campaign", todo, quiet=args.quiet))
+                counter.say(f"campaign {prepared.campaign_id}: {todo + skipped} runs, "
+                            f"{skipped} already in {out}, {todo} to run")
+                counter.begin(todo)
             outcome = run_campaign(prepared, out, workers=args.workers,
                                    scheduler=args.scheduler, on_start=start,
-                                   on_row=lambda row: counter[0](row["status"] != "completed"))
-            if counter:
-                counter[0].finish()
+                                   on_row=lambda row: counter(row["status"] != "completed"))
+            counter.finish()
             summary = outcome.summary
     except (ConfigError, FolderBusyError) as exc:  # the folder, the results file, the scheduler
         raise CliError(str(exc)) from None

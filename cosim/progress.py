@@ -150,6 +150,17 @@ class Counter:
         self.start = self.last = clock()
         self.done = self.failed = 0
 
+    def begin(self, total: int) -> None:
+        """Start counting ``total`` runs from now (the rate and ETA count from here)."""
+        self.total, self.done, self.failed = total, 0, 0
+        self.start = self.last = self.clock()
+
+    def say(self, text: str) -> None:
+        """One whole line (unless quiet)."""
+        if not self.quiet:
+            self.stream.write(text + "\n")
+            self.stream.flush()
+
     def line(self, now: float) -> str:
         """The progress text at clock time ``now``."""
         elapsed = max(now - self.start, 1e-9)
@@ -174,11 +185,10 @@ class Counter:
             self.stream.flush()
         elif now - self.last >= self.plain_every or self.done == self.total:
             self.last = now
-            self.stream.write(self.line(now) + "\n")
-            self.stream.flush()
+            self.say(self.line(now))
 
     def finish(self) -> None:
-        """End the line on a terminal."""
-        if not self.quiet and self.tty:
-            self.stream.write("\r\x1b[K" + self.line(self.clock()) + "\n")
-            self.stream.flush()
+        """End the line on a terminal (where at least one run was drawn)."""
+        if not self.quiet and self.tty and self.done:
+            self.stream.write("\r\x1b[K")
+            self.say(self.line(self.clock()))

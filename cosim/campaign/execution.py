@@ -241,7 +241,9 @@ def run_tasks(tasks: list[RunTask], regulator_blobs: dict[str, FmuBlob], plant: 
             local = Path(stack.enter_context(tempfile.TemporaryDirectory(
                 prefix=f"cosim_{os.getpid()}_dask_")))
             cluster = stack.enter_context(LocalCluster(
-                n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
+                # Loopback only; its HTTP server on a free port (8787 may be taken).
+                n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
+                dashboard_address="127.0.0.1:0",
                 silence_logs=logging.ERROR, local_directory=str(local)))
             client = stack.enter_context(Client(cluster))
             client.register_plugin(_DieWithParent())
