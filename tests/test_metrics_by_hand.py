@@ -111,3 +111,30 @@ def test_saturation_fraction_and_an_unfinished_last_segment():
     assert m.saturation_fraction == pytest.approx(0.3, abs=1e-12)
     assert m.last_segment_unfinished is True
     assert _metrics(STEP).saturation_fraction is None  # a regulator without the flag
+
+
+def test_the_tracking_window_is_the_union_of_the_segments_windows():
+    # The two segments of the switching-sample trace: windows 0.01, 0 (segment 1, from
+    # t = 2) and 0.03, 0.01 (segment 2, from t = 8): RMS sqrt(1.1e-3 / 4), max 0.03.
+    y_g = [-7.5] * 4 + [-10.0] + [-12.5] * 5
+    e = [1.0, 0.1, 0.01, 0.0, 123.0, -2.0, -0.5, 0.05, 0.03, 0.01]
+    m = _metrics(e, y_g=y_g, blocks=(3, 4))
+    assert m.rms_error_m == pytest.approx(math.sqrt(1.1e-3 / 4), rel=1e-12)
+    assert m.max_abs_error_m == pytest.approx(0.03, rel=1e-12)
+    assert (m.steps, m.samples) == (9, 10)
+
+
+def test_which_last_segments_count_as_unfinished():
+    # Ending between switches: flagged when the last segment has two samples or more;
+    # a run that ends one sample after a jump has only the jump's sample: not flagged.
+    y_g = [1.0] * 5 + [2.0] * 2
+    e = [1.0, 0.5, 0.01, 0.0, 0.0, 1.0, 0.5]
+    assert _metrics(e, y_g=y_g, ended=False).last_segment_unfinished is True
+    assert _metrics(e[:6], y_g=y_g[:6], ended=False).last_segment_unfinished is False
+    assert _metrics(e, y_g=y_g, ended=True).last_segment_unfinished is False
+
+
+def test_a_run_of_one_sample_has_no_segment():
+    m = _metrics([0.3])
+    assert (m.overshoot_m, m.settling_time_s, m.segment_end_errors_m) == (0.0, 0.0, [])
+    assert m.rms_error_m is None and m.samples == 1
