@@ -226,3 +226,13 @@ def test_the_law_is_its_transfer_function_on_a_driven_run():
     # Bounded by Euler's 1.1 % shift of -h, plus margin (measured: 0.04 %, 3e-4 rad).
     assert abs(abs(measured) / abs(continuous) - 1) < 0.015
     assert abs(np.angle(measured / continuous)) < 0.015
+
+
+def test_the_rate_window_needs_two_periods():
+    """T_w must hold at least two samples (the rate is a difference of two half-window
+    means): 2 T_delta is accepted, 1.5 T_delta refused with the range in the message."""
+    LfmParameters(T_w=0.002).validate()
+    with pytest.raises(ParameterError) as err:
+        LfmParameters(T_w=0.0014).validate()
+    assert (err.value.name, err.value.value) == ("T_w", 0.0014)
+    assert str(err.value) == "parameter T_w = 0.0014 s is invalid: valid is [2 T_delta = 0.002, 60]"
