@@ -192,17 +192,15 @@ def _writer_process(path: str, conn, parent_end) -> None:
     (whatever kills it) is an end-of-file here, and asks the kernel to kill it with its
     parent as well. A write error goes back to the parent as one line of text.
     """
-    import ctypes
     import os
     import signal
 
+    from cosim.stopping import STOP_SIGNALS, die_with_parent
+
     parent_end.close()
-    for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+    for s in STOP_SIGNALS:
         signal.signal(s, signal.SIG_IGN)  # the parent's to handle; it then closes us
-    try:
-        ctypes.CDLL(None).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
-    except (OSError, AttributeError):
-        pass
+    die_with_parent()
     if os.getppid() == 1:
         os._exit(1)  # the parent died before the line above
     try:

@@ -14,9 +14,22 @@ import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
 
-__all__ = ["STOP_SIGNALS", "Interrupted", "deferred", "install", "received", "signal_name"]
+__all__ = ["STOP_SIGNALS", "Interrupted", "deferred", "die_with_parent", "install", "received",
+           "signal_name"]
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+
+
+def die_with_parent() -> None:
+    """Ask the kernel to SIGKILL this process when its parent dies, however the parent
+    ends (PR_SET_PDEATHSIG; a no-op where prctl is missing): for helper processes
+    (the CSV writer, a local campaign's workers) that must not outlive their command."""
+    import ctypes
+
+    try:
+        ctypes.CDLL(None).prctl(1, signal.SIGKILL)
+    except (OSError, AttributeError):
+        pass
 
 
 class Interrupted(Exception):  # noqa: N818 (the word users see)

@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import atexit
 import hashlib
-import json
 import logging
 import os
 import shutil
@@ -32,7 +31,7 @@ from typing import Any
 
 from distributed.diagnostics.plugin import WorkerPlugin
 
-from cosim.campaign.spec import CampaignSpec
+from cosim.campaign.spec import CampaignSpec, content_hash
 from cosim.config import RunConfig
 from cosim.errors import ConfigError
 
@@ -95,7 +94,7 @@ def make_tasks(spec: CampaignSpec, samples: list[dict[str, float]],
             for controller in spec.controllers:
                 key = {"scenario": scenario, "controller": controller, "values": values,
                        "duration": spec.duration, "dt": spec.dt, "fmus": guids}
-                run_id = hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:20]
+                run_id = content_hash(key, 20)
                 tasks.append(RunTask(run_id, i, scenario, controller, values, spec.duration,
                                      spec.dt))
     return tasks
@@ -159,6 +158,14 @@ def execute_group(tasks: list[RunTask], regulators: dict[str, FmuBlob],
     return [execute(t, regulators[REGULATORS[t.controller].fmu], plant) for t in tasks]
 
 
+def _row(task: RunTask, status: str, error: str | None, **more: Any) -> dict[str, Any]:
+    """A run's row: its identity and parameters, its outcome, ``more`` (metrics, times)."""
+    return {"run_id": task.run_id, "sample_index": task.sample_index,
+            "scenario": task.scenario, "controller": task.controller, **task.values,
+            "status": status, "error": error, **more,
+            "finished_at": time.strftime("%Y-%m-%dT%H:%M:%S")}
+
+
 def execute(task: RunTask, regulator: FmuBlob, plant: FmuBlob) -> dict[str, Any]:
     """Run ``task`` here and return its row (see :mod:`cosim.campaign.store`)."""
     from cosim.master import run_cosimulation
@@ -166,25 +173,20 @@ def execute(task: RunTask, regulator: FmuBlob, plant: FmuBlob) -> dict[str, Any]
 
     t0 = time.perf_counter()
     folder, pool = _worker_state()
-    record: dict[str, Any] = {"run_id": task.run_id, "sample_index": task.sample_index,
-                              "scenario": task.scenario, "controller": task.controller,
-                              **task.values, "host": socket.gethostname()}
+    host = socket.gethostname()
     try:
         result = run_cosimulation(_local_file(folder, regulator), _local_file(folder, plant),
                                   run_config(task), keep_rows=0, pool=pool)
     except RovError as exc:  # refused before the first step (a parameter out of range)
-        return record | {"status": "failed", "error": str(exc),
-                         "wall_time_s": time.perf_counter() - t0,
-                         "finished_at": time.strftime("%Y-%m-%dT%H:%M:%S")}
+        return _row(task, "failed", str(exc), host=host, wall_time_s=time.perf_counter() - t0)
     m = result.metrics.as_dict()
     m.pop("wall_time_s", None)
     ends = m.get("segment_end_errors_m") or []
     m["max_segment_end_error_m"] = max((abs(e) for e in ends), default=None)
     completed = result.completed
-    return record | m | {"status": "completed" if completed else "failed",
-                         "error": None if completed else result.info.stop_reason,
-                         "wall_time_s": time.perf_counter() - t0,
-                         "finished_at": time.strftime("%Y-%m-%dT%H:%M:%S")}
+    return _row(task, "completed" if completed else "failed",
+                None if completed else result.info.stop_reason, **m, host=host,
+                wall_time_s=time.perf_counter() - t0)
 
 
 class _DieWithParent(WorkerPlugin):
@@ -194,13 +196,9 @@ class _DieWithParent(WorkerPlugin):
     name = "cosim-die-with-parent"
 
     def setup(self, worker) -> None:
-        import ctypes
-        import signal
+        from cosim.stopping import die_with_parent
 
-        try:
-            ctypes.CDLL(None).prctl(1, signal.SIGKILL)
-        except (OSError, AttributeError):
-            pass
+        die_with_parent()
 
 
 # -- on the client -------------------------------------------------------------------------
@@ -265,10 +263,7 @@ def run_tasks(tasks: list[RunTask], regulator_blobs: dict[str, FmuBlob], plant: 
                 rows = fut.result()
             except KilledWorker as exc:
                 info["killed"] += 1
-                rows = [{"run_id": t.run_id, "sample_index": t.sample_index,
-                         "scenario": t.scenario, "controller": t.controller, **t.values,
-                         "status": "failed", "error": f"its worker died, twice ({exc})",
-                         "finished_at": time.strftime("%Y-%m-%dT%H:%M:%S")} for t in group]
+                rows = [_row(t, "failed", f"its worker died, twice ({exc})") for t in group]
             for task, row in zip(group, rows, strict=True):
                 on_result(task, row)
                 info["rows"] += 1

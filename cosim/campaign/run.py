@@ -10,8 +10,6 @@ refused) and the results file (damaged, or another campaign's: refused).
 
 from __future__ import annotations
 
-import hashlib
-import json
 from collections.abc import Callable
 from contextlib import ExitStack
 from dataclasses import dataclass
@@ -22,7 +20,7 @@ from cosim import stopping
 from cosim.campaign.execution import FmuBlob, make_tasks, run_config, run_tasks
 from cosim.campaign.report import write_report
 from cosim.campaign.sampling import samples
-from cosim.campaign.spec import CampaignSpec, check_against
+from cosim.campaign.spec import CampaignSpec, check_against, content_hash
 from cosim.campaign.store import ResultStore
 from cosim.outputs import OutputFolder
 
@@ -108,7 +106,7 @@ def prepare(spec: CampaignSpec, fmu_dir: Path) -> PreparedCampaign:
         check_run(fmus[REGULATORS[task.controller].fmu], fmus["RovPlant"], run_config(task))
     guids = {n: md.guid for n, md in sorted(mds.items())}
     key = {"spec": spec.campaign_id, "fmus": guids}
-    cid = hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:16]
+    cid = content_hash(key)
     return PreparedCampaign(spec, cid, fmus, guids, warnings)
 
 

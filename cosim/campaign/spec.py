@@ -21,6 +21,7 @@ import math
 import tomllib
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Any
 
 from cosim.errors import ConfigError
 
@@ -32,6 +33,7 @@ __all__ = [
     "Derived",
     "Distribution",
     "check_against",
+    "content_hash",
     "load_spec",
     "parse_derive",
     "parse_vary",
@@ -114,6 +116,12 @@ class Derived:
     def text(self) -> str:
         """The ``--derive`` text."""
         return f"{self.target}={self.factor:g}*{self.source}"
+
+
+def content_hash(obj: Any, length: int = 16) -> str:
+    """Hex SHA-256 of ``obj`` as canonical JSON (sorted keys), first ``length`` digits:
+    the ids of campaigns and runs."""
+    return hashlib.sha256(json.dumps(obj, sort_keys=True).encode()).hexdigest()[:length]
 
 
 def _number(text: str, what: str) -> float:
@@ -274,7 +282,7 @@ class CampaignSpec:
         d = self.as_dict()
         d.pop("spec_overshoot")
         d.pop("spec_settling")
-        return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
+        return content_hash(d)
 
 
 def load_spec(path: Path) -> dict:
