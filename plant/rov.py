@@ -29,8 +29,8 @@ __all__ = ["DT_INT_MIN", "SPEED_LIMIT", "RovModel", "RovParameters", "tether_tab
 #: RK4 sub-steps (over half a millisecond of wall time) for no accuracy a user can see
 #: (the RK4 error at 1 ms is already 1.7e-10 m over 100 s).
 DT_INT_MIN = 1e-5
-#: Speed (m/s) beyond which the state is taken as diverged: the thruster's 205 N against
-#: the body drag gives at most about 0.74 m/s.
+#: Speed (m/s) beyond which the state is taken as diverged: the thruster's 205 N and the
+#: tether's pull against the body drag give at most about 0.8 m/s.
 SPEED_LIMIT = 100.0
 
 

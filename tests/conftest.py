@@ -2,11 +2,23 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import pytest
 
 from cosim.fmi.build import SSP_NAME, build_all
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _no_inherited_tether_tables():
+    """Under mutmut (docs/testing.md) each mutant's tests run in a process forked from
+    one that already built the default tether tables: without this, a mutant of the
+    table's construction would be tested against the unmutated cached table."""
+    if os.environ.get("MUTANT_UNDER_TEST", "").startswith("plant.tether"):
+        from plant.rov import tether_table
+
+        tether_table.cache_clear()
 
 
 @pytest.fixture(scope="session")

@@ -259,6 +259,8 @@ def test_cli_failure_part_way_keeps_the_csv(tmp_path, regulator_fmu, plant_fmu):
     assert "stopped at t = " in out.stderr and "tether overload" in out.stderr
     rows = np.loadtxt(tmp_path / "Regulator" / "step.csv", delimiter=",", skiprows=1)
     t_stop = float(out.stderr.split("stopped at t = ")[1].split()[0])
+    # 60 N is passed only below about 11 m, and the task first goes below 10 m at t = 25 s
+    # (its first descending step); 60 s is the run's end.
     assert rows[-1, 0] == pytest.approx(t_stop) and 25.0 < t_stop < 60.0
 
 
@@ -268,4 +270,5 @@ def test_two_runs_give_byte_identical_csv(tmp_path, regulator_fmu, plant_fmu):
                    str(tmp_path / d), "--regulator", str(regulator_fmu), "--plant", str(plant_fmu))
         assert out.returncode == 0, out.stderr
     a = (tmp_path / "a" / "Regulator" / "harmonic.csv").read_bytes()
+    # 5001 rows of 13 numbers: well over 100 kB unless the file is cut short.
     assert a == (tmp_path / "b" / "Regulator" / "harmonic.csv").read_bytes() and len(a) > 100_000

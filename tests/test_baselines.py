@@ -59,7 +59,7 @@ def test_pid_steps_by_hand_no_derivative_kick_and_held_integral():
 
 def test_thruster_inverse_is_exact():
     t = Thruster()
-    for F in (-125.0, -60.0, -3.0, 0.0, 2.0, 80.0, 204.0):
+    for F in (-125.0, -60.0, -3.0, 0.0, 0.5, 1.0, 2.0, 80.0, 204.0):
         for v in (-0.8, -0.2, 0.0, 0.3, 0.8):
             assert t.force(t.control_for(F, v), v) == pytest.approx(F, abs=1e-9)
 
@@ -75,7 +75,10 @@ def test_inverse_dynamics_holds_the_hover_and_follows_the_reference_model():
     assert not res["saturated"].any()
     t, y = res.time, res["y"]
     ref = -9.7 - 0.3 * (1.0 + t / 2.0) * math.e ** (-t / 2.0)
-    assert abs(y[1:] - ref[1:]).max() < 2e-3
+    # The hold lags the control by T_delta/2 on average: at the reference model's peak
+    # speed e0/(e T_r) = 0.055 m/s that is 2.8e-5 m of position. Measured 4.0e-5 m; the
+    # bound (1e-4) would fail a model error of a few per cent.
+    assert abs(y[1:] - ref[1:]).max() < 1e-4
 
 
 def test_inverse_dynamics_model_parameters_are_checked():

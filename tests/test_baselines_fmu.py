@@ -32,6 +32,8 @@ def test_noise_reaches_the_regulator_only(fmu_dir):
     res = run_cosimulation(fmu_dir / "Regulator.fmu", fmu_dir / "RovPlant.fmu", cfg,
                            progress=False)
     noise = res["y_m"] - res["y"]
+    # 2001 samples of 2 cm: the sample std spreads by sigma/sqrt(2n) = 1.6 %, the mean by
+    # sigma/sqrt(n) = 0.45 mm; both bounds are over six of those.
     assert noise.std() == pytest.approx(0.02, rel=0.1) and abs(noise.mean()) < 0.003
     again = run_cosimulation(fmu_dir / "Regulator.fmu", fmu_dir / "RovPlant.fmu", cfg,
                              progress=False)
@@ -45,4 +47,5 @@ def test_inverse_dynamics_gets_the_speed_and_task_rates(fmu_dir):
     res = run_cosimulation(fmu_dir / "InverseDynamics.fmu", fmu_dir / "RovPlant.fmu", cfg,
                            progress=False)
     e = (res["y_g"] - res["y"])[res.time > 20.0]
-    assert np.abs(e).max() < 0.01
+    # Regression guard: measured 1.21 mm (the LFM law, without the rates, lags 0.20 m).
+    assert np.abs(e).max() < 2e-3

@@ -146,7 +146,7 @@ def test_an_unreachable_scheduler_is_exit_2_within_30_s(fmu_dir, tmp_path):
     out = _cli(*SMALL, "--scheduler", "tcp://127.0.0.1:9", "--fmu-dir", str(fmu_dir),
                "--out", str(tmp_path / "c"), timeout=60)
     assert out.returncode == 2 and "cannot connect" in out.stderr, out.stderr
-    assert time.monotonic() - t0 < 30
+    assert time.monotonic() - t0 < 30  # the 20 s connect timeout, plus start-up
 
 
 # -- real campaigns --------------------------------------------------------------------------
@@ -259,7 +259,7 @@ def test_a_killed_campaign_resumes_to_the_uninterrupted_results(small_campaign, 
     time.sleep(2.0)
     assert not [w for w in workers if _alive(w)], "a worker outlived the campaign"
     partial = _rows(db)
-    assert 2 <= len(partial) < 12
+    assert 2 <= len(partial) < 12  # the 2 waited for, and not all 12: stopped part-way
     again = _cli(*SMALL, "--workers", "1", "--fmu-dir", str(fmu_dir), "--out", str(out))
     assert again.returncode == 0, again.stderr
     assert f"{len(partial)} already in" in again.stderr

@@ -31,10 +31,11 @@ def test_compare_writes_table_figures_and_docs_section(tmp_path, fmu_dir):
         (s, r) for s in ("step", "noise") for r in REGULATORS]
     for r in rows:
         assert r["status"] == "completed"
-        assert 0.0 < float(r["effort_rms_u"]) <= 1.0
+        assert 0.0 < float(r["effort_rms_u"]) <= 1.0  # |u| <= 1, the regulators' limits
     # Noise on y makes the regulators that amplify it (LFM's k e, PID's derivative) move u
     # far more than the inverse-dynamics one, which is given the true speed.
     tv = {(r["scenario"], r["regulator"]): float(r["u_variation_per_s"]) for r in rows}
+    # Regression guard: 2000-fold over 100 s (docs/results.md: 301 against 0.15 per s).
     assert tv["noise", "lfm"] > 20 * tv["step", "lfm"]
     assert (out / "step.png").stat().st_size > 10_000 and (out / "noise.png").is_file()
     assert json.loads((out / "compare.json").read_text())["duration_s"] == 12.0

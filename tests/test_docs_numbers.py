@@ -53,3 +53,38 @@ def test_the_results_page_metrics_are_what_the_runs_give(paper_runs):
     assert [x.strip() for x in harm] == [f"{h.overshoot_m:.3f}", f"{h.rms_error_m:.3f}",
                                          f"{h.max_abs_error_m:.3f}",
                                          f"{100 * h.saturation_fraction:.1f}"]
+
+
+def _marked(text: str) -> str:
+    begin = text.index("<!-- compare:begin")
+    return text[begin:text.index("<!-- compare:end -->")]
+
+
+def test_the_compare_tables_are_what_a_fresh_comparison_gives(fmu_dir, tmp_path):
+    """``python -m cosim compare --docs`` over every scenario and regulator (28 runs of
+    100 s, about 2 minutes alone here) on a copy of docs/results.md: its marked table
+    must come out identical to the committed one, and docs/overshoot.md's table (the
+    same runs, fewer columns) must agree with it."""
+    import subprocess
+    import sys
+
+    docs = tmp_path / "results.md"
+    docs.write_text((ROOT / "docs" / "results.md").read_text())
+    out = subprocess.run(
+        [sys.executable, "-m", "cosim", "compare", "--out", str(tmp_path / "cmp"), "--docs",
+         str(docs), "--no-plot", "--quiet", "--fmu-dir", str(fmu_dir)],
+        capture_output=True, text=True, timeout=900)
+    assert out.returncode == 0, out.stderr
+    fresh = _marked(docs.read_text())
+    assert fresh == _marked((ROOT / "docs" / "results.md").read_text())
+    label = {"paper law": "LFM, paper", "exit prediction": "LFM + exit prediction"}
+    overshoot = (ROOT / "docs" / "overshoot.md").read_text()
+    rows = re.findall(r"^\| (step|payload) \| (paper law|exit prediction) \| (.+) \|$",
+                      overshoot, re.M)
+    assert len(rows) == 4
+    for scenario, regulator, cells in rows:
+        o, s, rms, sat = (c.strip() for c in cells.split("|"))
+        line = re.search(rf"^\| {scenario} \| {re.escape(label[regulator])} \| (.+) \|$",
+                         fresh, re.M).group(1).split("|")
+        assert [o, s, rms, sat] == [line[0].strip(), line[1].strip(), line[2].strip(),
+                                    line[6].strip()], (scenario, regulator)

@@ -236,3 +236,115 @@ def test_the_rate_window_needs_two_periods():
         LfmParameters(T_w=0.0014).validate()
     assert (err.value.name, err.value.value) == ("T_w", 0.0014)
     assert str(err.value) == "parameter T_w = 0.0014 s is invalid: valid is [2 T_delta = 0.002, 60]"
+
+
+# --- exit_prediction against a direct transcription of its definition -------------------
+
+def _exit_prediction_by_definition(p: LfmParameters, inputs):
+    """docs/overshoot.md's rule written out again, the slow and obvious way: the window
+    means recomputed from a list of every past error (the law keeps running sums in a
+    ring), the held effort a first-order filter over the unsaturated samples, and the
+    run of samples saturated towards the task counted afresh. Yields per sample
+    ``(u, u_hat, e_i, chi_i, saturated, u_hold, exits)``."""
+    sk = p.sigma * p.k
+    half = max(1, round(p.T_w / p.T_delta) // 2)
+    w_f = min(1.0, p.T_delta / p.T_f)
+    e_i, chi_i = p.e_i0, p.chi_i0
+    past: list[float] = []
+    run, u_hold, exits = 0, 0.0, 0
+    for y_g, y in inputs:
+        e = y_g - y
+        u_hat = sk * e + sk * 2.0 / p.T_r * e_i + chi_i
+        u = min(max(u_hat, p.u_min), p.u_max)
+        s = u_hat != u
+        side = 1.0 if u_hat > p.u_max else -1.0  # which limit holds u
+        toward = s and (side > 0.0) == (sk * e > 0.0)  # pushing y towards y_g
+        exiting = False
+        if toward and run >= 2 * half:
+            window = past[-2 * half:]
+            rate = (sum(window[half:]) / half - sum(window[:half]) / half) / (half * p.T_delta)
+            if (e + p.T_r * rate) * e <= 0.0:  # e + T_r de/dt has reached zero
+                held = min(max(u_hold, p.u_min), p.u_max) - p.du_exit * side
+                e_i = p.T_r ** 2 * (p.h * held / sk - rate - 2.0 * e / p.T_r)
+                chi_i = u - sk * e - sk * 2.0 / p.T_r * e_i  # bumpless: u_hat = u
+                u_hat, s, exiting = u, False, True
+        yield u, u_hat, e_i, chi_i, s, u_hold, exits + exiting
+        past.append(e)
+        exits += exiting
+        run = 0 if exiting else (run + 1 if toward else 0)
+        if not s:
+            u_hold += w_f * (u - u_hold)
+            e_i, chi_i = e_i + e * p.T_delta, chi_i + (sk / p.T_r ** 2 * e_i - p.h * u) * p.T_delta
+
+
+def _closed_loop_inputs(params: dict, noise: float):
+    """(y_g, y_m) of the law with exit prediction closing the loop around a small vehicle
+    (y'' = 1.4 u - 0.3 |y'| y', close to the nominal plant's b = 1.39 m/s^2), 2 m steps
+    every 5 s for 12 s: saturated transients up and down, held phases and, with noise,
+    chatter at the limits."""
+    rng = np.random.default_rng(4)
+    law = LfmRegulator(LfmParameters(exit_prediction=True, **params))
+    dt, y, v, out = law.params.T_delta, -10.0, 0.0, []
+    for j in range(12_000):
+        y_g = -10.0 + (1.0 if (j // 5000) % 2 == 0 else -1.0)
+        y_m = y + noise * float(rng.standard_normal())
+        out.append((y_g, y_m))
+        u = law.step(y_g, y_m)
+        y, v = y + v * dt, v + (1.4 * u - 0.3 * abs(v) * v) * dt
+    return out
+
+
+@pytest.mark.parametrize("params,noise", [
+    ({}, 0.0),
+    ({}, 0.02),
+    ({"T_w": 0.1, "T_f": 0.5, "du_exit": 0.1, "u_min": -0.8, "e_i0": 0.05, "chi_i0": -0.2},
+     0.0),
+    ({"T_w": 0.004, "T_f": 0.0005, "du_exit": 0.0}, 0.005),  # a 4-sample window, w_f = 1
+    ({"T_w": 0.002}, 0.002),  # the smallest window: two samples, halves of one
+    ({"u_min": 0.0, "u_max": 0.6, "chi_i0": 0.3}, 0.0),  # a limit at u = 0 exactly
+    ({"k": 5.0, "h": 5.0, "T_r": 0.5, "chi_i0": 0.5}, 0.0),  # saturated with k e < 1
+])
+def test_exit_prediction_is_its_definition(params, noise):
+    p = LfmParameters(exit_prediction=True, **params)
+    inputs = _closed_loop_inputs(params, noise)
+    law = LfmRegulator(p)
+    exits = 0
+    for k, (want, (y_g, y)) in enumerate(zip(_exit_prediction_by_definition(p, inputs),
+                                              inputs, strict=True)):
+        law.evaluate(y_g, y)
+        got = (law.u, law.u_hat, law.e_i, law.chi_i, law.u_hold)
+        # Running sums against sums recomputed: equal to their rounding, far below 1e-9.
+        assert law.saturated == want[4], k
+        assert got == pytest.approx(want[:4] + want[5:6], abs=1e-9), k
+        law.advance()
+        assert law.exits == want[6], k
+        exits = want[6]
+    assert exits >= 1  # the rule acted
+
+
+def test_exit_prediction_on_a_fast_ramp_is_its_definition():
+    """y = -5 + 3 t towards y_g = 0: e + T_r de/dt < 0 from the start, so the exit comes
+    on the first sample that has a full window behind it (sample 2 half = 500), no
+    earlier."""
+    p = LfmParameters(exit_prediction=True)
+    inputs = [(0.0, -5.0 + 3.0 * j * p.T_delta) for j in range(1500)]
+    law = LfmRegulator(p)
+    for k, (want, (y_g, y)) in enumerate(zip(_exit_prediction_by_definition(p, inputs),
+                                              inputs, strict=True)):
+        law.evaluate(y_g, y)
+        assert law.saturated == want[4] and law.u == pytest.approx(want[0], abs=1e-9), k
+        law.advance()
+        assert law.exits == want[6] == (1 if k >= 500 else 0), k
+
+
+def test_outputs_before_the_first_evaluation_and_at_the_limit_itself():
+    law = LfmRegulator(LfmParameters(chi_i0=0.25, e_i0=0.01, exit_prediction=True))
+    # After construction (and reset) the outputs are those of y_g = y = 0:
+    # u = u_hat = sigma k (2/T_r) e_i0 + chi_i0 = 24.8 * 0.01 + 0.25, e = 0, unsaturated.
+    assert (law.e, law.e_i, law.chi_i, law.saturated) == (0.0, 0.01, 0.25, False)
+    assert law.u == law.u_hat == pytest.approx(24.8 * 0.01 + 0.25, rel=1e-15)
+    # u_hat exactly on a limit is inside [u_min, u_max]: not saturated, integrators run.
+    at = LfmRegulator(LfmParameters(k=2.0, h=1.0))
+    assert at.step(0.5, 0.0) == 1.0 and not at.saturated and at.state[0] == 0.5e-3
+    at = LfmRegulator(LfmParameters(k=2.0, h=1.0))
+    assert at.step(-0.5, 0.0) == -1.0 and not at.saturated and at.state[0] == -0.5e-3

@@ -34,6 +34,7 @@ def test_200_runs_in_one_process_without_memory_growth(regulator_fmu, plant_fmu)
             assert np.array_equal(res.data, first)  # every run the same
         if i == 9:
             base = _rss_mb()  # after warm-up: imports, tether table, allocator pools
+    # Keeping one run's 1001 x 13 rows (104 kB) per run would add 20 MB over 190 runs.
     assert _rss_mb() - base < 20.0
 
 
@@ -52,6 +53,8 @@ def test_an_hour_at_1_ms_with_bounded_memory(tmp_path, regulator_fmu, plant_fmu)
     assert np.array_equal(rows[:, 0], np.arange(3601) * 1.0)  # no drift of the time grid
     report = json.loads((tmp_path / "Regulator" / "harmonic.json").read_text())
     assert report["steps"] == 3_600_000 and report["run"]["status"] == "completed"
-    # Still tracking after an hour: the error stays at its periodic level.
+    # Still tracking after an hour: the error stays at its periodic level, which in the
+    # 100 s run is 0.20236 m after the first lobe (the same from t = 30, 50 or 80 s on);
+    # sampled once a second the hour's last 100 s can show no more, unless it drifts.
     late = rows[:, 0] > 3500
-    assert np.max(np.abs(rows[late, 1] - rows[late, 2])) < 0.25
+    assert np.max(np.abs(rows[late, 1] - rows[late, 2])) < 0.20237

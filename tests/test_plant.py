@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import replace
 
+import numpy as np
 import pytest
 
 from paramspec import ParameterError
@@ -16,6 +18,8 @@ from regulator.tuning import alpha2_range_from_map
 
 def test_thrust_calibration():
     t = Thruster()
+    # Table-1's thrust range, which the fit targets (docs/model.md; measured 205.7 N and
+    # -125.99 N): within 1 %, the fit's own tolerance.
     assert t.force(1.0, 0.0) == pytest.approx(205.0, rel=0.01)
     assert t.force(-1.0, 0.0) == pytest.approx(-126.0, rel=0.01)
     assert t.force(0.0, 0.3) == 0.0
@@ -30,13 +34,15 @@ def test_thrust_calibration():
 def test_alpha2_range_is_the_documented_one():
     t = Thruster()
     lo, hi = alpha2_range_from_map(lambda u, v: t.dforce_du(u, v) / 100.0)
-    # docs/model.md: [0.297, 1.052] s^2/m against the paper's [0.22, 0.98].
-    assert lo == pytest.approx(0.297, abs=0.002) and hi == pytest.approx(1.052, abs=0.005)
+    # docs/model.md: [0.297, 1.052] s^2/m against the paper's [0.22, 0.98], as printed.
+    assert f"{lo:.3f}" == "0.297" and f"{hi:.3f}" == "1.052"
 
 
 @pytest.mark.parametrize("depth,expected", [(7.5, 20.0), (10.0, 40.0), (12.5, 90.0)])
 def test_tether_magnitudes(depth, expected):
-    # The project's specification: about 20 N at 7.5 m, 40 N at 10 m, 90 N at 12.5 m, upward.
+    # The project's specification: about 20 N at 7.5 m, 40 N at 10 m, 90 N at 12.5 m, upward
+    # (its estimates, to 10 %; the solved values are checked exactly against an
+    # independent solver below).
     f = tether_table(TetherConfig()).force(depth)
     assert f > 0 and f == pytest.approx(expected, rel=0.1)
 
@@ -57,37 +63,141 @@ def test_tether_table_matches_the_direct_solution_between_nodes():
     assert checked > 40 and table.d_min < 2.0  # shallower, the force continues linearly
 
 
+def _collocation_forces(cfg: TetherConfig, depths: list[float], start: float = 21.0,
+                        T_start: float = 3000.0) -> dict[float, float]:
+    """``F_c`` (N) at each depth from scipy's collocation solver ``solve_bvp`` (tol 1e-8),
+    independent of the shooting in ``plant/tether.py``: the same equilibrium equations
+    (Zajac 1957) written here again in ``ln T``, both ends pinned (stern at the origin, ROV
+    at ``(x_c, -depth)``). The first mesh is one integration from a taut-ish guess at
+    ``start`` (m); each later depth starts from the solution 0.5 m away (continuation)."""
+    from scipy.integrate import solve_bvp, solve_ivp
+
+    qn = 0.5 * cfg.rho * cfg.C_n * cfg.D_c
+    qt = 0.5 * cfg.rho * cfg.C_t * math.pi * cfg.D_c
+
+    def rhs(_s, y):
+        T, th = np.exp(y[0]), y[1]
+        un, ut = -cfg.U * np.sin(th), cfg.U * np.cos(th)
+        return np.vstack([-(qt * np.abs(ut) * ut - cfg.w_c * np.sin(th)) / T,
+                          -(qn * np.abs(un) * un - cfg.w_c * np.cos(th)) / T,
+                          np.cos(th), np.sin(th)])
+
+    def solve(depth, s, y):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # trial steps may overflow exp
+            sol = solve_bvp(rhs, lambda a, b: np.array([a[2], a[3], b[2] - cfg.x_c,
+                                                        b[3] + depth]),
+                            s, y, tol=1e-8, max_nodes=100_000)
+        assert sol.status == 0, (depth, sol.message)
+        return sol.x, sol.y
+
+    s = np.linspace(0.0, cfg.L_c, 101)
+    first = solve_ivp(lambda _s, y: rhs(_s, y[:, None])[:, 0], (0.0, cfg.L_c),
+                      [math.log(T_start), math.atan2(-start, cfg.x_c), 0.0, 0.0],
+                      t_eval=s, rtol=1e-8)
+    base = solve(start, s, first.y)
+    out = {}
+    deeper = sorted(d for d in depths if d >= start)
+    shallower = sorted((d for d in depths if d < start), reverse=True)
+    for side in (deeper, shallower):
+        (s, y), at = base, start
+        for d in side:
+            n = max(1, math.ceil(abs(d - at) / 0.5))
+            for j in range(1, n + 1):
+                s, y = solve(at + (d - at) * j / n, s, y)
+            at = d
+            out[d] = -math.exp(y[0, -1]) * math.sin(y[1, -1])
+    return out
+
+
+def test_tether_table_against_an_independent_collocation_solution():
+    """docs/model.md's forces (18.4, 41.5, 91.2, 184, 536 N at 7.5, 10, 12.5, 15, 20 m;
+    F_break = 2000 N reached at about 21.7 m) from scipy's collocation solver, and the
+    table within its claimed 0.1 % of it (measured: 1.5e-6 at worst, at 12.5 m)."""
+    cfg = TetherConfig()
+    table = tether_table(cfg)
+    ref = _collocation_forces(cfg, [21.75, 21.7, 21.65, 20.0, 15.0, 12.5, 10.0, 7.5])
+    for depth, printed in ((7.5, "18.4"), (10.0, "41.5"), (12.5, "91.2"), (15.0, "184"),
+                           (20.0, "536")):
+        assert f"{ref[depth]:.{len(printed) - 1 if '.' in printed else 3}g}" == printed
+    for depth, F in ref.items():
+        assert table.force(depth) == pytest.approx(F, rel=1e-3), depth
+    assert ref[21.65] < 2000.0 < ref[21.75]  # F_break, "about 21.7 m"
+    # The taut depth in closed form: the straight line of length L_c, sqrt(50^2 - 45^2).
+    assert cfg.taut_depth == pytest.approx(21.794495, abs=1e-6)
+    assert cfg.taut_depth - 1e-3 < table.d_max < cfg.taut_depth  # nodes up to the limit
+
+
+def test_top_speed_is_where_thrust_and_tether_balance_the_drag():
+    """docs/model.md: full thrust gives at most about 0.76 m/s. By hand, the terminal
+    speed v* solves F_p(1, v) + F_c = 0.5 rho k_h S v^2 (F_c the tether's upward pull at
+    the depth): 0.64 m/s without the tether, 0.78 m/s with the 91 N of 12.5 m, the
+    deepest point of the step run. An open-loop climb from rest at 12.5 m never exceeds
+    that bound, and after its first second follows v* of the depth it is at within 1 %:
+    it decelerates by at most 0.022 m/s^2 (2.2 N on 100 kg), which against the drag's
+    slope 2 q v of about 500 N per m/s puts it at most 0.005 m/s (0.7 %) above v*."""
+    from scipy.optimize import brentq
+
+    thruster, table, q = Thruster(), tether_table(TetherConfig()), 0.5 * 1025.0 * 1.5 * 0.5
+
+    def v_star(F_c: float) -> float:
+        return brentq(lambda v: thruster.force(1.0, v) + F_c - q * v * abs(v), 0.0, 3.0)
+
+    assert f"{v_star(0.0):.2f}" == "0.64" and f"{v_star(table.force(12.5)):.2f}" == "0.78"
+    m = RovModel(RovParameters(y0=-12.5))
+    m.set_input(1.0)
+    top = 0.0
+    for k in range(15_000):  # 15 s: up to about 2.4 m deep
+        m.advance(k * 0.001, 0.001)
+        top = max(top, m.v)
+        assert m.v <= v_star(table.force(12.5))
+        if k % 500 == 499 and k > 1000:
+            assert m.v == pytest.approx(v_star(table.force(-m.y)), rel=1e-2), k
+    assert f"{top:.2f}" == "0.76"
+
+
 def test_tether_stiffens_and_overload_is_reported():
     p = RovParameters(F_break=500.0, y0=-19.0)
     m = RovModel(p)
-    assert m.overload is False and 400 < m.F_c < 500
+    assert m.overload is False and 400 < m.F_c < 500  # 432.7 N at 19 m, 536 N at 20 m
     m.y = -20.5
     m.evaluate()
     assert m.overload is True and m.F_c > 500
 
 
 def test_rk4_against_solve_ivp():
-    """100 s open loop, u piecewise constant (0.5 s pieces): |y - y_ref| < 1e-6 m."""
+    """100 s open loop, u piecewise constant (0.5 s pieces): |y - y_ref| < 1e-8 m.
+
+    Regression guard with the measured value: 1.1e-10 m (RK4's global error goes as
+    dt^4). The bound leaves a factor 100 and still fails a second-order scheme, whose
+    error at 1 ms would be of the order of dt^2 = 1e-6 m."""
     from scipy.integrate import solve_ivp
 
     model = RovModel()
-    ref = RovModel()
+    thruster, table = Thruster(), tether_table(TetherConfig())
     dt, piece = 0.001, 500
     y_ref = [model.y, model.v]
     worst = 0.0
+
+    def accel(x, u):
+        # Eq. (21) written out here, not the model's own right-hand side: 100 kg, no
+        # buoyancy, full efficiency, the body drag by hand, the tether table.
+        y, v = x
+        return (thruster.force(u, v) - 0.5 * 1025.0 * 1.5 * 0.5 * abs(v) * v
+                + table.force(-y)) / 100.0
+
     for j in range(200):
         u = -0.4 + 0.35 * math.sin(0.065 * j) + 0.1 * math.sin(0.9 * j)
         model.set_input(u)
-        ref.set_input(u)
         t0 = j * piece * dt
         for k in range(piece):
             model.advance(t0 + k * dt, dt)
-        sol = solve_ivp(lambda t, x: [x[1], ref._accel(x[0], x[1], t)], (t0, t0 + piece * dt),
+        sol = solve_ivp(lambda _t, x, u=u: [x[1], accel(x, u)], (t0, t0 + piece * dt),
                         y_ref, method="DOP853", rtol=1e-10, atol=1e-12)
         y_ref = list(sol.y[:, -1])
         worst = max(worst, abs(model.y - y_ref[0]))
         assert 5.0 < -model.y < 20.0  # the run stays in the tether's working range
-    assert worst < 1e-6
+    assert worst < 1e-8
 
 
 def _direct_force(cfg: TetherConfig, depth: float) -> float:
@@ -135,14 +245,103 @@ def test_payload_current_and_efficiency_act_when_set():
     wet.t, wet.y, wet.v, wet.u = 1.0, base.y, base.v, base.u
     wet.evaluate()
     assert wet.a == pytest.approx((base.a * 100.0 - 124.3) / 140.0)  # and its weight down
-    assert cur.F_c == pytest.approx(base.F_c * (1.5 / 2.5) ** 2, rel=0.02)  # drag ~ U^2
+    # A weightless tether (w_c = 0) is loaded by drag alone, which goes as U^2: the same
+    # shape with every tension scaled, so F_c(U = 1.5) = (1.5/2.5)^2 F_c(U = 2.5) at one
+    # depth, exactly; up to the two tables' 0.1 % each.
+    cur.y, cur.v = base.y, base.v
+    cur.evaluate()
+    assert cur.F_c == pytest.approx(base.F_c * (1.5 / 2.5) ** 2, rel=2e-3)
     assert eff.F_p == pytest.approx(0.7 * Thruster().force(0.5, eff.v))
 
 
 def test_input_is_clamped():
     m = RovModel()
     assert m.set_input(1.7) is True and m.u == 1.0
+    assert m.set_input(-1.5) is True and m.u == -1.0
     assert m.set_input(-0.2) is False and m.u == -0.2
+    assert m.set_input(1.0) is False and m.set_input(-1.0) is False  # the limits are inside
+    assert m.thruster_force(0.5) == Thruster().force(0.5, 0.0)  # at rest by default
+    m.t, m.y = 3.0, -12.0
+    m.reset()
+    assert (m.t, m.y, m.v, m.u) == (0.0, -10.0, 0.0, 0.0)
+
+
+def test_one_long_step_is_its_substeps():
+    """advance(t, 5 ms) runs five RK4 steps of dt_int = 1 ms: the same floats as five calls
+    of 1 ms, payload captured in between (t_payload = 2.5 ms) included."""
+    p = RovParameters(m_payload=40.0, W_payload=124.3, t_payload=0.0025)
+    one, five = RovModel(p), RovModel(p)
+    for m in (one, five):
+        m.set_input(0.7)
+    one.advance(0.0, 0.005)
+    for k in range(5):
+        five.advance(k * 0.001, 0.001)
+    assert (one.t, one.y, one.v, one.a) == (five.t, five.y, five.v, five.a)
+    assert one.t == pytest.approx(0.005, abs=1e-18)
+
+
+def test_the_uncertainties_act_on_the_motion_from_their_instant():
+    """1 s from rest at 10 m, u = 0.5, each uncertainty switching at t = 0.5 s (on a step
+    boundary): RK4 against solve_ivp on eq. (21) by hand in two pieces, before and after
+    (rtol 1e-10; the RK4 error at 1 ms is far below the 1e-9 m asked)."""
+    from scipy.integrate import solve_ivp
+
+    thruster, q = Thruster(), 0.5 * 1025.0 * 1.5 * 0.5
+    slow = tether_table(RovParameters().tether(1.5))  # v_wg = -1 + 1: 1.5 m/s past
+    base = tether_table(TetherConfig())
+    cases = {  # name: parameters, (mass, extra force, efficiency, table) after 0.5 s
+        "payload": ({"m_payload": 40.0, "W_payload": 124.3, "t_payload": 0.5},
+                    (140.0, -124.3, 1.0, base)),
+        "current": ({"dv_wg": 1.0, "t_current": 0.5}, (100.0, 0.0, 1.0, slow)),
+        "buoyancy": ({"F_b": 20.0, "t_payload": 0.5, "m_payload": 10.0},
+                     (110.0, 20.0, 1.0, base)),
+    }
+    for name, (kw, (m1, f1, eta1, tab1)) in cases.items():
+        model = RovModel(RovParameters(**kw))
+        model.set_input(0.5)
+        for k in range(1000):
+            model.advance(k * 0.001, 0.001)
+        before = (100.0, kw.get("F_b", 0.0), 1.0, base)
+        x = [-10.0, 0.0]
+        for (t0, t1), (m, f, eta, tab) in (((0.0, 0.5), before), ((0.5, 1.0),
+                                                                  (m1, f1, eta1, tab1))):
+            sol = solve_ivp(lambda _t, s, m=m, f=f, eta=eta, tab=tab: [
+                s[1], (eta * thruster.force(0.5, s[1]) - q * abs(s[1]) * s[1]
+                       + tab.force(-s[0]) + f) / m], (t0, t1), x, method="DOP853",
+                rtol=1e-10, atol=1e-12)
+            x = list(sol.y[:, -1])
+        assert abs(model.y - x[0]) < 1e-9 and abs(model.v - x[1]) < 1e-8, name
+    cur = RovModel(RovParameters(dv_wg=1.0, t_current=0.5))
+    cur.t = 0.2
+    cur.evaluate()
+    assert cur.F_c == RovModel().F_c  # before t_current: today's flow
+
+
+def test_divergence_is_named_and_its_thresholds_are_inside():
+    m = RovModel()
+    assert m.divergence() is None
+    m.y = math.nan
+    assert m.divergence() == (
+        "the plant's state diverged at t = 0 s (non-finite state: y = nan m, v = 0 m/s, "
+        "a = 0.414806 m/s2): the integration is unstable; check m = 100 kg, m_payload and "
+        "dt_int = 0.001 s")
+    for attr, value, why in (("y", math.nan, "non-finite state"),
+                             ("v", math.inf, "non-finite state"),
+                             ("a", math.nan, "non-finite state"),
+                             ("y", -500.001, "|y| beyond 10 L_c = 500 m"),
+                             ("v", -100.001, "|v| beyond 100 m/s")):
+        m = RovModel()
+        setattr(m, attr, value)
+        assert f"({why}: y = " in m.divergence(), (attr, value)
+    m = RovModel()
+    m.y, m.v = -500.0, 100.0  # exactly on the limits: not diverged
+    assert m.divergence() is None
+
+
+def test_every_tether_parameter_reaches_the_tether_problem():
+    p = RovParameters(L_c=60.0, D_c=0.03, C_n=1.2, C_t=0.2, w_c=1.0, x_c=40.0, rho=1000.0)
+    assert p.tether(2.0) == TetherConfig(L_c=60.0, D_c=0.03, C_n=1.2, C_t=0.2, w_c=1.0,
+                                         x_c=40.0, rho=1000.0, U=2.0)
 
 
 @pytest.mark.parametrize("kw,name", [

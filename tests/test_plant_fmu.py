@@ -93,4 +93,4 @@ def test_tether_overload_fails_the_step_and_sets_the_flag(plant_fmu):
                 s.doStep(k * 0.001, 0.001)
                 k += 1
         assert s.getBoolean([vr["tether_overload"]]) == [True]
-        assert s.getReal([vr["F_c"]])[0] > 60.0
+        assert s.getReal([vr["F_c"]])[0] > 60.0  # the step that passed F_break

@@ -139,3 +139,28 @@ def test_runs_in_a_host_without_the_project(regulator_fmu, tmp_path):
                          cwd=tmp_path)
     assert out.returncode == 0, out.stderr
     assert float(out.stdout.strip().splitlines()[-1]) == pytest.approx(_after_one_step(), abs=1e-12)
+
+
+def test_reset_returns_to_the_instantiated_state(regulator_fmu):
+    """fmi2Reset (FMI 2.0, 4.2.4): back to the state right after instantiation, so the
+    parameters set before are their start values again and the integrator is emptied.
+    After a saturating run with k = 50 and a reset, a second initialization with the
+    defaults runs exactly as the plain law with its defaults."""
+    with open_slave(regulator_fmu, parameters={"k": 50.0, "chi_i0": 0.3}) as (s, vr):
+        for k, (y_g, y) in enumerate(_inputs(500)):
+            s.setReal([vr["y_g"], vr["y"]], [y_g, y])
+            s.doStep(k * 0.001, 0.001)
+        assert s.getReal([vr["k"]]) == [50.0] and s.getReal([vr["e_i"]])[0] != 0.0
+        s.reset()
+        assert s.getReal([vr["k"], vr["chi_i0"]]) == [24.8, 0.0]
+        s.setupExperiment(startTime=0.0)
+        s.enterInitializationMode()
+        s.exitInitializationMode()
+        law = LfmRegulator()
+        for k, (y_g, y) in enumerate(_inputs(500)):
+            s.setReal([vr["y_g"], vr["y"]], [y_g, y])
+            law.evaluate(y_g, y)
+            assert s.getReal([vr["u"], vr["e_i"], vr["chi_i"]]) == pytest.approx(
+                [law.u, law.e_i, law.chi_i], abs=1e-12), k
+            s.doStep(k * 0.001, 0.001)
+            law.advance()

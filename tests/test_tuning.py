@@ -3,12 +3,21 @@
 from __future__ import annotations
 
 import json
+import math
 import subprocess
 import sys
 
 import pytest
 
-from regulator.tuning import InfeasibleTuningError, alpha2_range_from_map, tune, tune_from_map
+from paramspec import ParameterError
+from regulator.tuning import (
+    DEFAULT_U_GRID,
+    DEFAULT_V_GRID,
+    InfeasibleTuningError,
+    alpha2_range_from_map,
+    tune,
+    tune_from_map,
+)
 
 
 def test_paper_numbers():
@@ -91,3 +100,121 @@ def test_cli_tune_plant():
     assert js["k_max"] == pytest.approx(a_lo / 1e-4, rel=1e-12)
     assert js["h"] == pytest.approx(2 * (js["k"] / a_lo) ** 0.5, rel=1e-12)
     assert js["sigma"] == 1.0
+
+
+def test_every_field_by_hand_with_the_default_criteria():
+    """Defaults T_r = 2 s, c = n = 10, T_delta = 1 ms, zeta = 1: (13) k_min = 100 * 0.9904/4
+    = 24.76, k_max = 0.22/1e-4 = 2200 1/m; k = 24.8 (k_min rounded up to 3 figures);
+    (14) h = 2 sqrt(24.8/0.22); T_u = sqrt(|alpha_2|/k) at both ends."""
+    r = tune((0.9904, 0.22))  # either order
+    assert (r.alpha2_min, r.alpha2_max, r.T_r, r.c, r.n, r.T_delta, r.zeta) == (
+        0.22, 0.9904, 2.0, 10.0, 10.0, 0.001, 1.0)
+    assert r.k_min == pytest.approx(24.76, rel=1e-15) and r.k_max == pytest.approx(2200.0)
+    assert r.k == 24.8 and r.sigma == 1.0
+    assert r.h == pytest.approx(2.0 * math.sqrt(24.8 / 0.22), rel=1e-15)
+    assert r.T_u_max == pytest.approx(math.sqrt(0.9904 / 24.8), rel=1e-15)
+    assert r.T_u_min == pytest.approx(math.sqrt(0.22 / 24.8), rel=1e-15)
+    assert r.as_dict()["h"] == r.h and len(r.as_dict()) == 14
+    z = tune((0.22, 0.9904), zeta=2.0)  # (14) is linear in zeta
+    assert z.h == pytest.approx(2.0 * r.h, rel=1e-15)
+
+
+def test_the_default_k_is_k_min_rounded_up_but_never_beyond_k_max():
+    assert tune((1.0, 1.0), T_r=math.sqrt(100 / 24.8)).k == 24.8  # k_min = 24.8: kept
+    assert tune((1.0, 1.0), T_r=math.sqrt(100 / 24.81)).k == 24.9  # 24.81 -> 24.9
+    assert tune((1.0, 1.0), T_r=math.sqrt(100 / 0.0012341)).k == 0.00124
+    # k_min = 9999.0 rounds up to 10000, past k_max = 1/(n^2 T_delta^2) = 9999.8: k_max.
+    r = tune((1.0, 1.0), T_r=math.sqrt(100 / 9999.0), n=math.sqrt(100 / 0.99998))
+    assert r.k == r.k_max == pytest.approx(9999.8)
+    # Both ends of [k_min, k_max] are valid choices.
+    lo = tune((0.22, 0.9904), k=24.76)
+    hi = tune((0.22, 0.9904), k=2200.0)
+    assert (lo.k, hi.k) == (24.76, 2200.0)
+
+
+def test_a_negative_map_keeps_its_signed_extremes():
+    # d y''/d u = -(1 + |u|) on u in {0.1, 1, -0.5}: alpha_2 from -1/2 to -1/1.1 s^2/m.
+    lo, hi = alpha2_range_from_map(lambda u, v: -(1.0 + abs(u)), [0.1, 1.0, -0.5], [0.0])
+    assert (lo, hi) == (-0.5, -1.0 / 1.1)
+    r = tune((lo, hi))
+    assert r.sigma == -1.0 and (r.alpha2_min, r.alpha2_max) == (0.5, 1.0 / 1.1)
+
+
+@pytest.mark.parametrize("call,kind,message", [
+    (lambda: tune((0.0, 1.0)), ParameterError,
+     "parameter alpha2 = (0.0, 1.0) s^2/m is invalid: valid is two finite non-zero values"),
+    (lambda: tune((math.nan, 1.0)), ParameterError,
+     "parameter alpha2 = (nan, 1.0) s^2/m is invalid: valid is two finite non-zero values"),
+    (lambda: tune((0.22, 0.99), T_r=-1), ParameterError,
+     "parameter T_r = -1 is invalid: valid is (0, inf)"),
+    (lambda: tune((0.22, 0.99), c=0), ParameterError,
+     "parameter c = 0 is invalid: valid is (0, inf)"),
+    (lambda: tune((0.22, 0.99), n=math.inf), ParameterError,
+     "parameter n = inf is invalid: valid is (0, inf)"),
+    (lambda: tune((0.22, 0.99), T_delta="x"), ParameterError,
+     "parameter T_delta = 'x' is invalid: valid is (0, inf)"),
+    (lambda: tune((0.22, 0.99), zeta=0), ParameterError,
+     "parameter zeta = 0 is invalid: valid is (0, inf)"),
+    (lambda: tune((0.22, 0.99), k=-1), ParameterError,
+     "parameter k = -1 is invalid: valid is (0, inf)"),
+    (lambda: tune((1e-300, 1e-300), T_r=1e300), ParameterError,
+     "criterion (13) bound k_min = 0.0 1/m is invalid: valid is (0, inf): change T_r, c, n "
+     "or T_delta by fewer orders of magnitude"),
+    (lambda: tune((1e300, 1e300), T_delta=1e-300, n=1e-300), ParameterError,
+     "criterion (13) bound k_max = inf 1/m is invalid: valid is (0, inf): change T_r, c, n "
+     "or T_delta by fewer orders of magnitude"),
+    # The fixes by hand: T_delta <= sqrt(0.22/(100 * 24.75)) = 0.009428 s, T_r >= c n
+    # T_delta sqrt(0.99/0.22) = 2.121 s, c n <= (T_r/T_delta) sqrt(0.22/0.99) = 94.28.
+    (lambda: tune((0.22, 0.99), T_delta=0.01), InfeasibleTuningError,
+     "criterion (13) has no solution: k_min = c^2 max|alpha2|/T_r^2 = 24.75 1/m exceeds "
+     "k_max = min|alpha2|/(n^2 T_delta^2) = 22 1/m; to fix, use T_delta <= 0.009428 s, or "
+     "T_r >= 2.121 s, or smaller c or n (c*n <= 94.28)"),
+    (lambda: tune((0.22, 0.99), k=5000), InfeasibleTuningError,
+     "k = 5000 1/m violates criterion (13): valid is [24.75, 2200] 1/m"),
+    (lambda: tune((0.22, 0.99), k=24.7), InfeasibleTuningError,
+     "k = 24.7 1/m violates criterion (13): valid is [24.75, 2200] 1/m"),
+    (lambda: tune((-0.2, 0.5)), InfeasibleTuningError,
+     "alpha2 changes sign over the domain (-0.2 .. 0.5 s^2/m): the rule of signs (3) needs "
+     "d y''/d u of one sign; shrink the domain or change the actuator"),
+    (lambda: alpha2_range_from_map(lambda u, v: u, [1.0, -1.0], [0.5]), InfeasibleTuningError,
+     "d y''/d u changes sign (at u = -1, v = 0.5 m/s it is -1): the rule of signs (3) cannot "
+     "hold over this domain"),
+    (lambda: alpha2_range_from_map(lambda u, v: 0.0, [1.0], [0.5]), InfeasibleTuningError,
+     "d y''/d u = 0.0 at u = 1, v = 0.5 m/s: alpha_2 is unbounded there"),
+    (lambda: alpha2_range_from_map(lambda u, v: math.inf, [1.0], [0.5]), InfeasibleTuningError,
+     "d y''/d u = inf at u = 1, v = 0.5 m/s: alpha_2 is unbounded there"),
+    (lambda: alpha2_range_from_map(lambda u, v: 1.0, [], [0.5]), ParameterError,
+     "tuning sampling grid = 'empty' is invalid: valid is at least one (u, v) point"),
+])
+def test_each_refusal_says_exactly_what_and_how_to_fix_it(call, kind, message):
+    with pytest.raises(kind) as err:
+        call()
+    assert str(err.value) == message
+
+
+def test_the_default_grids_are_the_papers_domain():
+    # u in [-1, -0.1] and [0.1, 1] (46 points each, 0.02 apart), v in [-1, 1] m/s (41).
+    u, v = DEFAULT_U_GRID, DEFAULT_V_GRID
+    assert len(u) == 92 and len(v) == 41
+    assert u[:46] == pytest.approx([-1.0 + 0.02 * i for i in range(46)], abs=1e-15)
+    assert u[46:] == pytest.approx([0.1 + 0.02 * i for i in range(46)], abs=1e-15)
+    assert v == pytest.approx([-1.0 + 0.05 * i for i in range(41)], abs=1e-15)
+
+
+def test_a_speed_dependent_map_and_criteria_pass_through():
+    # d y''/d u = 2 + v on u = +-0.5, v in {0, 0.5}: alpha_2 from 1/2.5 to 1/2 s^2/m.
+    r = tune_from_map(lambda u, v: 2.0 + v, u_grid=[-0.5, 0.5], v_grid=[0.0, 0.5],
+                      T_r=4.0, c=2.0, n=5.0, T_delta=0.01)
+    assert (r.alpha2_min, r.alpha2_max) == pytest.approx((0.4, 0.5), rel=1e-15)
+    assert (r.T_r, r.c, r.n, r.T_delta) == (4.0, 2.0, 5.0, 0.01)
+    assert r.k_min == pytest.approx(4.0 * 0.5 / 16.0) and r.k_max == pytest.approx(
+        0.4 / (25 * 1e-4))
+
+
+def test_criterion_13_at_equality_and_just_beyond_k_max():
+    # c = n = 2, T_delta = 0.5 s, T_r = 2 s, alpha_2 = 1: k_min = 4/4 = 1 = 1/(4 * 0.25)
+    # = k_max exactly (binary-exact numbers): one valid k, not an infeasible criterion.
+    r = tune((1.0, 1.0), T_r=2.0, c=2.0, n=2.0, T_delta=0.5)
+    assert r.k_min == r.k_max == r.k == 1.0
+    with pytest.raises(InfeasibleTuningError, match=r"k = 2222 1/m violates"):
+        tune((0.22, 0.9904), k=2222.0)  # 1 % above k_max = 2200
