@@ -60,29 +60,35 @@ def _marked(text: str) -> str:
     return text[begin:text.index("<!-- compare:end -->")]
 
 
-def test_the_compare_tables_are_what_a_fresh_comparison_gives(fmu_dir, tmp_path):
-    """``python -m cosim compare --docs`` over every scenario and regulator (28 runs of
-    100 s, about 2 minutes alone here) on a copy of docs/results.md: its marked table
-    must come out identical to the committed one, and docs/overshoot.md's table (the
-    same runs, fewer columns) must agree with it."""
-    import subprocess
-    import sys
+def test_the_compare_tables_are_what_a_fresh_comparison_gives():
+    """Every scenario and regulator (28 runs of 100 s) through the plain models, which
+    equal the FMUs to 1e-12 (tests/test_closed_loop.py, tests/test_baselines_fmu.py),
+    made into rows and the Markdown table by ``cosim.study.compare``'s own functions:
+    the table must be identical to the one committed in docs/results.md, and
+    docs/overshoot.md's table (the same runs, fewer columns) must agree with it. (The
+    plain loop takes about a third of the FMUs' time; ``python -m cosim compare`` itself
+    is exercised by tests/test_compare.py.)"""
+    from cosim.metrics import compute_metrics
+    from cosim.plainloop import run_plain
+    from cosim.regulators import REGULATORS
+    from cosim.study.compare import ComparisonRow, effort, markdown_table
 
-    docs = tmp_path / "results.md"
-    docs.write_text((ROOT / "docs" / "results.md").read_text())
-    out = subprocess.run(
-        [sys.executable, "-m", "cosim", "compare", "--out", str(tmp_path / "cmp"), "--docs",
-         str(docs), "--no-plot", "--quiet", "--fmu-dir", str(fmu_dir)],
-        capture_output=True, text=True, timeout=900)
-    assert out.returncode == 0, out.stderr
-    fresh = _marked(docs.read_text())
-    assert fresh == _marked((ROOT / "docs" / "results.md").read_text())
+    rows = []
+    for s_name in SCENARIOS:
+        for r_name, choice in REGULATORS.items():
+            result = run_plain(SCENARIOS[s_name].config(choice.parameters), r_name)
+            m = compute_metrics(result)
+            rows.append(ComparisonRow(s_name, r_name, str(result.info.status), m.overshoot_m,
+                                      m.settling_time_s, m.rms_error_m, m.max_abs_error_m,
+                                      *effort(result), m.saturation_fraction))
+    fresh = markdown_table(rows)
+    assert fresh in _marked((ROOT / "docs" / "results.md").read_text())
     label = {"paper law": "LFM, paper", "exit prediction": "LFM + exit prediction"}
     overshoot = (ROOT / "docs" / "overshoot.md").read_text()
-    rows = re.findall(r"^\| (step|payload) \| (paper law|exit prediction) \| (.+) \|$",
-                      overshoot, re.M)
-    assert len(rows) == 4
-    for scenario, regulator, cells in rows:
+    found = re.findall(r"^\| (step|payload) \| (paper law|exit prediction) \| (.+) \|$",
+                       overshoot, re.M)
+    assert len(found) == 4
+    for scenario, regulator, cells in found:
         o, s, rms, sat = (c.strip() for c in cells.split("|"))
         line = re.search(rf"^\| {scenario} \| {re.escape(label[regulator])} \| (.+) \|$",
                          fresh, re.M).group(1).split("|")

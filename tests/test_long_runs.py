@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import resource
 import subprocess
 import sys
 
@@ -40,13 +39,17 @@ def test_200_runs_in_one_process_without_memory_growth(regulator_fmu, plant_fmu)
 
 def test_an_hour_at_1_ms_with_bounded_memory(tmp_path, regulator_fmu, plant_fmu):
     """3.6 million steps; one sample a second kept, so memory does not grow with length."""
+    # A wrapper process waits for the run alone and reports its peak RSS: this worker's
+    # own RUSAGE_CHILDREN holds the largest of every subprocess any earlier test started.
+    wrapper = ("import resource, subprocess, sys; rc = subprocess.run(sys.argv[1:]).returncode; "
+               "print(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss); sys.exit(rc)")
     out = subprocess.run(
-        [sys.executable, "-m", "cosim", "run", "--scenario", "harmonic", "--duration", "3600",
-         "--output-interval", "1", "--no-plot", "--out", str(tmp_path),
-         "--regulator", str(regulator_fmu), "--plant", str(plant_fmu)],
+        [sys.executable, "-c", wrapper, sys.executable, "-m", "cosim", "run", "--scenario",
+         "harmonic", "--duration", "3600", "--output-interval", "1", "--no-plot", "--out",
+         str(tmp_path), "--regulator", str(regulator_fmu), "--plant", str(plant_fmu)],
         capture_output=True, text=True, timeout=1200)
     assert out.returncode == 0, out.stderr
-    peak_mb = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
+    peak_mb = int(out.stdout.split()[-1]) / 1024
     assert peak_mb < 300.0
     rows = np.loadtxt(tmp_path / "Regulator" / "harmonic.csv", delimiter=",", skiprows=1)
     assert len(rows) == 3601
