@@ -65,9 +65,8 @@ def test_the_compare_tables_are_what_a_fresh_comparison_gives():
     equal the FMUs to 1e-12 (tests/test_closed_loop.py, tests/test_baselines_fmu.py),
     made into rows and the Markdown table by ``cosim.study.compare``'s own functions:
     the table must be identical to the one committed in docs/results.md, and
-    docs/overshoot.md's table (the same runs, fewer columns) must agree with it. (The
-    plain loop takes about a third of the FMUs' time; ``python -m cosim compare`` itself
-    is exercised by tests/test_compare.py.)"""
+    docs/overshoot.md's table (the same runs, fewer columns) must agree with it.
+    (``python -m cosim compare`` itself is exercised by tests/test_compare.py.)"""
     from cosim.metrics import compute_metrics
     from cosim.plainloop import run_plain
     from cosim.regulators import REGULATORS

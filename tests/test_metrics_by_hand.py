@@ -146,6 +146,15 @@ KEYS = ("overshoot_m", "settling_time_s", "rms_error_m", "max_abs_error_m",
         "saturation_fraction", "segment_end_errors_m")
 
 
+def _assert_same(got: dict, ref: dict) -> None:
+    """Same definitions, same samples: equal to the rounding of the sums."""
+    for key in KEYS:
+        if ref[key] is None:
+            assert got[key] is None, key
+        else:
+            assert got[key] == pytest.approx(ref[key], rel=1e-12, abs=1e-15), key
+
+
 def _trace(task, seconds: float, noise: float, a_max: float, seed: int = 0):
     """``(t, y_g, y, saturated)`` at 1 ms of a vehicle following the task's ``y_g``
     through an underdamped second-order filter (natural frequency 1.5 rad/s, damping
@@ -207,11 +216,7 @@ def test_the_online_metrics_are_the_offline_references(plain_runs, name, blocks)
             acc.update(t[a:b], y_g[a:b], y[a:b], sat[a:b])
     got = acc.finish(steps=n - 1, wall_time_s=None,
                      ended_at_switch=name not in ("cut", "harmonic")).as_dict()
-    for key in KEYS:
-        if ref[key] is None:
-            assert got[key] is None, key
-        else:
-            assert got[key] == pytest.approx(ref[key], rel=1e-12, abs=1e-15), key
+    _assert_same(got, ref)
 
 
 # --- edge cases of the definitions (each found by mutation testing) -------------------
@@ -301,11 +306,7 @@ def test_compute_metrics_reads_the_run_it_is_given():
         r = run_plain(replace(SCENARIOS[name].config(), duration=duration))
         got = compute_metrics(r).as_dict()
         ref = reference_metrics(r.time, r["y_g"], r["y"], r["saturated"])
-        for key in KEYS:
-            if ref[key] is None:
-                assert got[key] is None, key
-            else:
-                assert got[key] == pytest.approx(ref[key], rel=1e-12, abs=1e-15), key
+        _assert_same(got, ref)
         assert got["steps"] == round(duration * 1000)
         assert got["last_segment_unfinished"] is unfinished
         assert got["wall_time_s"] == r.info.wall_time_s
