@@ -125,6 +125,10 @@ def _bench(args: argparse.Namespace) -> int:
         print(f"  master real-time factor {result['real_time_factor_master']:.1f}, "
               f"100 s run {result['wall_100s_master_s']:.2f} s wall")
     print(f"  peak RSS {result['peak_rss_mb']:.0f} MB")
+    print("a run's fixed cost in a fresh process (check, extract, instantiate, initialize):")
+    for kind, phases in result["startup_s"].items():
+        print(f"  {kind:<13} {phases['fixed']:6.3f} s (plant {phases['plant']:.3f} s; "
+              f"imports before it {phases['imports']:.3f} s)")
     if target is not None:
         try:
             target.write_text(json.dumps(result, indent=2) + "\n")

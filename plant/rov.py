@@ -22,6 +22,7 @@ from functools import lru_cache
 from paramspec import ParameterError, param, validate
 from plant.propulsion import PropulsionParameters, Thruster
 from plant.tether import TetherConfig, TetherTable
+from plant.tether_cache import cached_table
 
 __all__ = ["DT_INT_MIN", "SPEED_LIMIT", "RovModel", "RovParameters", "tether_table"]
 
@@ -108,8 +109,9 @@ class RovParameters:
 
 @lru_cache(maxsize=16)
 def tether_table(cfg: TetherConfig) -> TetherTable:
-    """Tether table for ``cfg``, built once per process (the build takes seconds)."""
-    return TetherTable.build(cfg)
+    """Tether table for ``cfg``: once per process, from the disk cache of
+    :mod:`plant.tether_cache` when it holds it (a build takes 0.1-0.3 s)."""
+    return cached_table(cfg)
 
 
 class RovModel:

@@ -14,18 +14,22 @@ weight ``w_c`` per metre (Zajac 1957; Ablow & Schechter 1983)::
 with ``U_t = U cos theta`` and ``U_n = -U sin theta``. The stern tension and angle are
 found by shooting (scipy ``solve_ivp`` + ``root``) so that the end of the given length
 lands on the ROV. The force on the ROV is ``-T t`` at that end; ``F_c`` is its vertical
-part (positive up).
+part (positive up). :func:`solve_tether` solves one depth this way (about 100 ms).
 
-Solving this takes tens of milliseconds, so :class:`TetherTable` solves it once per
-parameter set on a grid and the step interpolates a cubic spline in pure Python.
+:class:`TetherTable` needs some 70 depths per parameter set. It solves them on the
+family of all equilibrium shapes in the flow, integrated once in ``theta`` instead of
+``s`` (:class:`_ShapeFamily`), which costs a few hundred milliseconds for the whole
+table; the step then interpolates a cubic spline in pure Python.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from itertools import pairwise
 
 from paramspec import RovError
+from plant.numerics import integrate, not_a_knot_spline
 
 __all__ = ["TetherConfig", "TetherSolution", "TetherSolveError", "TetherTable", "solve_tether"]
 
@@ -63,6 +67,7 @@ class TetherSolution:
     tension_rov: float  # N
     tension_stern: float  # N
     theta_stern: float  # rad
+    tension_min: float  # N, lowest tension along the line
 
 
 def _rhs_factory(cfg: TetherConfig):
@@ -82,13 +87,14 @@ def _rhs_factory(cfg: TetherConfig):
 
 
 def _shoot(cfg: TetherConfig, rhs, log_t0: float, th0: float):
+    """End state ``(T, theta, x, z)`` and the lowest tension on the way (N)."""
     from scipy.integrate import solve_ivp
 
     sol = solve_ivp(
         rhs, (0.0, cfg.L_c), [math.exp(log_t0), th0, 0.0, 0.0],
         method="DOP853", rtol=1e-10, atol=1e-10,
     )
-    return sol.y[:, -1]
+    return sol.y[:, -1], float(min(sol.y[0]))
 
 
 def solve_tether(
@@ -112,11 +118,15 @@ def solve_tether(
         guess = (1000.0 * cfg.U**2, math.atan2(-depth, cfg.x_c))
 
     def miss(p):
-        end = _shoot(cfg, rhs, p[0], p[1])
+        end = _shoot(cfg, rhs, p[0], p[1])[0]
         return [end[2] - cfg.x_c, end[3] + depth]
 
-    res = root(miss, [math.log(guess[0]), guess[1]], method="hybr", options={"xtol": 1e-12})
-    end = _shoot(cfg, rhs, res.x[0], res.x[1])
+    try:
+        res = root(miss, [math.log(guess[0]), guess[1]], method="hybr", options={"xtol": 1e-12})
+        end, tension_min = _shoot(cfg, rhs, res.x[0], res.x[1])
+    except (ValueError, OverflowError, ZeroDivisionError) as exc:  # a trial line went slack
+        raise TetherSolveError(
+            f"tether equilibrium at depth {depth:g} m did not converge ({exc})") from None
     err = math.hypot(end[2] - cfg.x_c, end[3] + depth)
     if not res.success and err > 1e-6:
         raise TetherSolveError(
@@ -126,6 +136,7 @@ def solve_tether(
     return TetherSolution(
         depth=depth, F_c=-T * math.sin(th), F_x=-T * math.cos(th), tension_rov=T,
         tension_stern=math.exp(res.x[0]), theta_stern=float(res.x[1]),
+        tension_min=tension_min,
     )
 
 
@@ -148,69 +159,93 @@ class TetherTable:
                  "_slope_lo", "cfg", "d_max", "d_min", "depths", "forces")
 
     D_S = 3.0  # m, depth scale of the slack part of the grid
+    SLACK = 1e-3  # 1, least tension along the line over that at the ROV, for a node
 
     def __init__(self, cfg: TetherConfig, depths: list[float], forces: list[float],
                  q0: float, dq: float) -> None:
-        from scipy.interpolate import CubicSpline
-
         self.cfg = cfg
         self.depths, self.forces = list(depths), list(forces)
         self._dt = cfg.taut_depth
         self._ds = self.D_S
         self._q0, self._dq, self._n = q0, dq, len(depths)
-        qs = [q0 + i * dq for i in range(self._n)]
-        spline = CubicSpline(qs, forces, bc_type="not-a-knot")
-        # c[0..3, i]: coefficients of (q - q_i)^3 .. (q - q_i)^0 on interval i.
-        self._coef = [tuple(float(x) for x in spline.c[:, i]) for i in range(self._n - 1)]
+        # (c3, c2, c1, c0) of (q - q_i)^3 .. (q - q_i)^0 on interval i.
+        self._coef = not_a_knot_spline(self.forces, dq)
         self.d_min, self.d_max = depths[0], depths[-1]
         dqdd = lambda d: 1.0 / self._ds + 1.0 / (self._dt - d)  # noqa: E731  dq/dd
         self._f_lo, self._f_hi = forces[0], forces[-1]
-        self._slope_lo = float(spline(qs[0], 1)) * dqdd(self.d_min)
-        self._slope_hi = float(spline(qs[-1], 1)) * dqdd(self.d_max)
+        c3, c2, c1, _ = self._coef[-1]
+        self._slope_lo = self._coef[0][2] * dqdd(self.d_min)
+        self._slope_hi = ((3.0 * c3 * dq + 2.0 * c2) * dq + c1) * dqdd(self.d_max)
 
     @classmethod
     def build(cls, cfg: TetherConfig, *, d_min: float = 0.5, q_step: float = 0.25,
               F_max: float = 20000.0, d_shallowest_fallback: float = 3.0) -> TetherTable:
         """Solve the boundary problem on the grid, from the taut end up to ``d_min``.
 
-        Nodes run up to the depth where the force first exceeds ``F_max`` (N). If the
-        shooting cannot converge at a node shallower than ``d_shallowest_fallback`` (m),
-        the table starts at the shallowest node that converged.
+        Nodes run up to the depth where the force first exceeds ``F_max`` (N). Going up,
+        the table stops before the first node whose line goes slack somewhere (its least
+        tension below :attr:`SLACK` of the tension at the ROV: the line folds at a point
+        there, which a line with no bending stiffness and no motion cannot meaningfully
+        do; with the defaults the node at 1.16 m has a least tension of 1e-5 of the
+        ROV's, so the table starts at 1.81 m), or before the first node with no
+        solution if that is shallower than ``d_shallowest_fallback`` (m); above it the
+        force continues linearly.
 
         Raises
         ------
         TetherSolveError
-            If a node deeper than ``d_shallowest_fallback`` does not converge.
+            If a node deeper than ``d_shallowest_fallback`` has no solution, or fewer
+            than four nodes are good.
         """
-        from scipy.optimize import brentq
-
         dt = cfg.taut_depth
         ds = cls.D_S
 
         def q_of(d: float) -> float:
             return d / ds - math.log1p(-d / dt)
 
-        qs, ds_nodes = [q_of(d_min)], [d_min]
-        while -math.log1p(-ds_nodes[-1] / dt) < 11.0:
-            q = qs[-1] + q_step
-            d = brentq(lambda x, q=q: q_of(x) - q, ds_nodes[-1], dt * (1.0 - 1e-12), xtol=1e-13)
+        # In u = -ln(1 - d / d_taut), q = d_taut (1 - e^-u) / d_s + u is concave and
+        # increasing, so Newton from the node before converges from below.
+        qs, us = [q_of(d_min)], [-math.log1p(-d_min / dt)]
+        while us[-1] < 11.0:
+            q, u = qs[-1] + q_step, us[-1]
+            for _ in range(50):
+                step = (q - (-dt * math.expm1(-u) / ds + u)) / (dt * math.exp(-u) / ds + 1.0)
+                u += step
+                if abs(step) <= 1e-15 * max(1.0, u):
+                    break
             qs.append(q)
-            ds_nodes.append(d)
-        # Solve from near-taut (where a straight line is an excellent guess) upward.
+            us.append(u)
+        ds_nodes = [-dt * math.expm1(-u) for u in us]
+        # Solve from near-taut (where a shallow-sag cable is an excellent guess) upward,
+        # each depth from the two solved before it. A node the family cannot hold (a
+        # heavy line shallower than where its chord meets the critical angle) and every
+        # node above it are shot from their neighbour instead, about 100 ms each.
+        family = _ShapeFamily(cfg)
+        path: list[tuple[float, float, tuple[float, float, float]]] = []
         sols: dict[int, TetherSolution] = {}
-        guess = None
+        shooting = False
         for i in range(len(qs) - 1, -1, -1):
-            d = ds_nodes[i]
             try:
-                sol = _continue_to(cfg, d, sols.get(i + 1), guess)
+                if not shooting:
+                    try:
+                        sol = _continue_to(family, ds_nodes[i], qs[i], path, q_of)
+                    except TetherSolveError:
+                        if not sols:
+                            raise
+                        shooting = True
+                if shooting:
+                    sol = _shoot_to(cfg, ds_nodes[i], sols[i + 1])
             except TetherSolveError:
-                if d > d_shallowest_fallback:
+                if ds_nodes[i] > d_shallowest_fallback:
                     raise
-                # Very slack shallow states can defeat the shooting; the table then starts
-                # at the shallowest converged node and continues linearly above it.
-                break
+                break  # the table starts at the shallowest good node, linear above it
+            if sol.tension_min < cls.SLACK * sol.tension_rov:
+                break  # likewise: the model ends where the line goes slack
             sols[i] = sol
-            guess = (sol.tension_stern, sol.theta_stern)
+        if len(sols) < 4:
+            raise TetherSolveError(
+                f"the tether has a good equilibrium at only {len(sols)} of the table's "
+                f"depths (it goes slack above {ds_nodes[-len(sols) - 1]:g} m)")
         first = min(sols)
         qs = qs[first:]
         sols = {i - first: s for i, s in sols.items()}
@@ -220,6 +255,15 @@ class TetherTable:
         forces = [sols[i].F_c for i in keep]
         return cls(cfg, depths, forces, qs[0], q_step)
 
+    @property
+    def q0(self) -> float:
+        """Grid coordinate of the first node (1)."""
+        return self._q0
+
+    @property
+    def dq(self) -> float:
+        """Grid spacing (1)."""
+        return self._dq
 
     def force(self, depth: float) -> float:
         """Vertical tether force on the ROV (N, positive up) at ``depth`` (m, positive down)."""
@@ -237,16 +281,219 @@ class TetherTable:
         return ((c3 * t + c2) * t + c1) * t + c0
 
 
-def _continue_to(cfg: TetherConfig, depth: float, prev: TetherSolution | None,
-                 guess: tuple[float, float] | None) -> TetherSolution:
-    """Solve at ``depth``; on failure, walk there from ``prev`` in smaller steps."""
+def _continue_to(family: _ShapeFamily, depth: float, q: float,
+                 path: list[tuple[float, float, tuple[float, float, float]]],
+                 q_of) -> TetherSolution:
+    """Solve at ``depth`` (grid coordinate ``q``) from a linear extrapolation in ``q`` of
+    the last two solutions on ``path`` (``(q, depth, p)``, appended to); on failure, walk
+    there from the last one in eight steps."""
+    def predict(q: float, depth: float) -> tuple[float, float, float]:
+        if not path:
+            return family.first_guess(depth)
+        if len(path) == 1:
+            return path[-1][2]
+        (q1, _, p1), (q2, _, p2) = path[-2], path[-1]
+        f = (q - q2) / (q2 - q1)
+        return tuple(b + f * (b - a) for a, b in zip(p1, p2, strict=True))
+
     try:
-        return solve_tether(cfg, depth, guess)
+        sol, p = family.solve(depth, predict(q, depth))
     except TetherSolveError:
-        if prev is None:
+        if not path:
             raise
+        d0 = path[-1][1]
+        for j in range(1, 9):
+            d = d0 + (depth - d0) * j / 8
+            sol, p = family.solve(d, predict(q_of(d), d))
+            path.append((q_of(d), d, p))
+        return sol
+    path.append((q, depth, p))
+    return sol
+
+
+def _shoot_to(cfg: TetherConfig, depth: float, prev: TetherSolution) -> TetherSolution:
+    """Shoot at ``depth`` from the neighbouring solution ``prev``; on failure, walk there
+    from ``prev`` in eight steps."""
+    try:
+        return solve_tether(cfg, depth, (prev.tension_stern, prev.theta_stern))
+    except TetherSolveError:
+        pass
     sol = prev
     for j in range(1, 9):
         d = prev.depth + (depth - prev.depth) * j / 8
         sol = solve_tether(cfg, d, (sol.tension_stern, sol.theta_stern))
     return sol
+
+
+class _ShapeFamily:
+    """Every equilibrium shape of the tether in one flow, with the tangent angle as variable.
+
+    In a uniform flow the drag and weight per metre depend on ``theta`` alone, so along
+    any solution ``d ln T / d theta = E / D`` with ``D = f_n - w_c cos theta`` and
+    ``E = f_t - w_c sin theta``: ``T = lam exp(H(theta))`` with ``H' = E / D``, and
+    ``ds / d theta = -T / D``. Arc length, x and z of a solution running from the stern
+    angle ``theta_0`` to the ROV angle ``theta_L`` are then ``lam`` times differences of
+    three functions ``P_A, P_B, P_C`` of one variable (``P_A' = -exp(H) / D``,
+    ``P_B' = P_A' cos theta``, ``P_C' = P_A' sin theta``). One integration of
+    ``(H, P_A, P_B, P_C)`` in ``theta`` (from the taut angle both ways, to where
+    ``|H|`` reaches :attr:`H_CAP` or ``D`` vanishes) serves every depth, and each depth
+    is a 3-by-3 Newton solve on its dense output: milliseconds instead of a shooting
+    solve of about 100 ms a depth. ``theta`` is monotone along any solution (``D`` keeps
+    its sign between the angles where it vanishes), and the chord's angle lies between
+    the end angles, so the angles of every depth's solution lie in the interval of
+    ``D``'s sign that holds the straight line at the taut depth, or the depth has no
+    solution this family holds.
+    """
+
+    H_CAP = 60.0  # 1, |ln T / lam| beyond which the family is not integrated
+    RTOL = 1e-10  # relative tolerance of the integration in theta
+
+    def __init__(self, cfg: TetherConfig) -> None:
+        self.cfg = cfg
+        self._qn = 0.5 * cfg.rho * cfg.C_n * cfg.D_c * cfg.U * abs(cfg.U)
+        self._qt = 0.5 * cfg.rho * cfg.C_t * math.pi * cfg.D_c * cfg.U * abs(cfg.U)
+        self.theta_taut = math.atan2(-cfg.taut_depth, cfg.x_c)
+        if self._D(self.theta_taut) == 0.0:
+            raise TetherSolveError(
+                "the tether carries no normal load (C_n = 0 and w_c = 0): no equilibrium "
+                "shape other than the straight line at the taut depth")
+
+        def rhs(theta: float, y) -> list[float]:
+            D = self._D(theta)
+            a = -math.exp(y[0]) / D
+            return [self._E(theta) / D, a, a * math.cos(theta), a * math.sin(theta)]
+
+        def capped(y) -> bool:
+            return abs(y[0]) >= self.H_CAP
+
+        self._pieces = [integrate(rhs, self.theta_taut, [0.0] * 4, self._zero_of_D(d),
+                                  rtol=self.RTOL, stop=capped) for d in (-1.0, 1.0)]
+        self.lo, self.hi = self._pieces[0].span[0], self._pieces[1].span[1]
+
+    def _D(self, theta: float) -> float:
+        s = math.sin(theta)
+        return -self._qn * abs(s) * s - self.cfg.w_c * math.cos(theta)
+
+    def _E(self, theta: float) -> float:
+        c = math.cos(theta)
+        return self._qt * abs(c) * c - self.cfg.w_c * math.sin(theta)
+
+    def _zero_of_D(self, direction: float) -> float:
+        """The angle nearest the taut one, towards ``direction``, where ``D`` vanishes
+        (less a margin of 1e-9 rad), or ``theta_taut +- pi``."""
+        sign = math.copysign(1.0, self._D(self.theta_taut))
+        a = self.theta_taut
+        for _ in range(3142):
+            b = a + 1e-3 * direction
+            if self._D(b) * sign <= 0.0:
+                for _ in range(60):  # bisection to below 1e-15 rad
+                    m = 0.5 * (a + b)
+                    a, b = (m, b) if self._D(m) * sign > 0.0 else (a, m)
+                return a - 1e-9 * direction
+            a = b
+        return self.theta_taut + math.pi * direction
+
+    def values(self, theta: float, exact: bool = False) -> list[float]:
+        """``[H, P_A, P_B, P_C]`` at ``theta`` (rad, within ``[lo, hi]``): interpolated,
+        or ``exact`` to the integration's tolerance."""
+        piece = self._pieces[0 if theta < self.theta_taut else 1]
+        return piece.exact(theta) if exact else piece(theta)
+
+    def solve(self, depth: float, p: tuple[float, float, float]
+              ) -> tuple[TetherSolution, tuple[float, float, float]]:
+        """Newton from ``p = (ln lam, theta_0, theta_L)`` for the ROV at ``depth`` (m):
+        on the interpolated family first, then polished on exact values (interpolation
+        errors would otherwise reach 4e-5 of the force near the taut limit, where the
+        solution is a small difference of the family's functions).
+
+        Raises
+        ------
+        TetherSolveError
+            If it does not converge, or leaves the family's angles.
+        """
+        p, miss, _ = self._newton(depth, p, exact=False, tol=1e-12, iterations=40)
+        p, miss, values = self._newton(depth, p, exact=True, tol=1e-14, iterations=4)
+        if values is None or not miss < 1e-9:
+            raise TetherSolveError(f"tether equilibrium at depth {depth:g} m did not converge "
+                                   f"(miss {miss * self.cfg.L_c:.3g} m)")
+        ln_lam, th0, thL = p
+        v0, vL = values
+        T_rov = math.exp(ln_lam + vL[0])
+        sol = TetherSolution(depth=depth, F_c=-T_rov * math.sin(thL),
+                             F_x=-T_rov * math.cos(thL), tension_rov=T_rov,
+                             tension_stern=math.exp(ln_lam + v0[0]), theta_stern=th0,
+                             tension_min=math.exp(ln_lam + self.lowest_H(th0, thL)))
+        return sol, p
+
+    def lowest_H(self, a: float, b: float) -> float:
+        """The least ``H`` between the angles ``a`` and ``b`` (rad): at an end, or where
+        ``H' = E / D`` changes sign (found by bisection between the integration's steps,
+        which resolve ``E`` and ``D`` finely)."""
+        lo, hi = min(a, b), max(a, b)
+        grid = sorted({lo, hi, *(t for piece in self._pieces for t in piece.t if lo < t < hi)})
+        candidates = [lo, hi]
+        for x, y in pairwise(grid):
+            if self._E(x) * self._E(y) < 0.0:
+                for _ in range(60):
+                    m = 0.5 * (x + y)
+                    x, y = (m, y) if self._E(m) * self._E(x) > 0.0 else (x, m)
+                candidates.append(x)
+        return min(self.values(t, exact=True)[0] for t in candidates)
+
+    def _newton(self, depth: float, p: tuple[float, float, float], *, exact: bool,
+                tol: float, iterations: int):
+        """Damped Newton on the three conditions (length, x and z of the ROV end, over
+        ``L_c``); returns the last ``p``, its largest residual and the family's values
+        at its two angles (the residual is ``inf`` if ``p`` left the angles' range)."""
+        cfg, L = self.cfg, self.cfg.L_c
+        target = (L, cfg.x_c, -depth)
+        miss, values = math.inf, None
+        for it in range(iterations + 1):
+            ln_lam, th0, thL = p
+            if not (self.lo <= thL <= self.hi and self.lo <= th0 <= self.hi):
+                return p, math.inf, None
+            lam = math.exp(ln_lam)
+            v0, vL = values = self.values(th0, exact), self.values(thL, exact)
+            delta = [vL[k] - v0[k] for k in (1, 2, 3)]
+            res = [(lam * delta[k] - target[k]) / L for k in range(3)]
+            miss = max(abs(r) for r in res)
+            if miss < tol or it == iterations:
+                break
+            a0 = -math.exp(v0[0]) / self._D(th0)
+            aL = -math.exp(vL[0]) / self._D(thL)
+            dir0, dirL = (1.0, math.cos(th0), math.sin(th0)), (1.0, math.cos(thL),
+                                                               math.sin(thL))
+            jac = [[lam * delta[k] / L, -lam * a0 * dir0[k] / L, lam * aL * dirL[k] / L]
+                   for k in range(3)]
+            step = _solve3(jac, [-r for r in res])
+            # Damped: a full step far from the solution may leave the angles' range.
+            scale = min(1.0, 0.2 / max(abs(step[1]), abs(step[2]), 1e-300),
+                        1.0 / max(abs(step[0]), 1e-300))
+            p = (ln_lam + scale * step[0], th0 + scale * step[1], thL + scale * step[2])
+        return p, miss, values
+
+    def first_guess(self, depth: float) -> tuple[float, float, float]:
+        """A nearly taut tether's ``p`` at ``depth`` from the shallow-sag cable: under a
+        normal load ``q`` per metre a chord ``c`` with tension ``T`` has an extra length
+        ``q^2 c^3 / (24 T^2)`` and turns by ``q c / T``."""
+        cfg = self.cfg
+        c = math.hypot(cfg.x_c, depth)
+        theta = math.atan2(-depth, cfg.x_c)
+        q = self._D(theta)
+        T = abs(q) * math.sqrt(c**3 / (24.0 * max(cfg.L_c - c, 1e-12)))
+        turn = q * c / T
+        return (math.log(T) - self.values(theta)[0], theta + 0.5 * turn, theta - 0.5 * turn)
+
+
+def _solve3(a: list[list[float]], b: list[float]) -> list[float]:
+    """``x`` with ``a x = b`` for a 3-by-3 ``a`` (Cramer's rule; singular gives inf)."""
+    def det(m):
+        return (m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1])
+                - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
+                + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0]))
+
+    d = det(a)
+    if d == 0.0:
+        return [math.inf, math.inf, math.inf]
+    return [det([[b[i] if j == k else a[i][j] for j in range(3)] for i in range(3)]) / d
+            for k in range(3)]

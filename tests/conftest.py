@@ -11,14 +11,22 @@ from cosim.fmi.build import SSP_NAME, build_all
 
 
 @pytest.fixture(scope="session", autouse=True)
-def _no_inherited_tether_tables():
-    """Under mutmut (docs/testing.md) each mutant's tests run in a process forked from
-    one that already built the default tether tables: without this, a mutant of the
-    table's construction would be tested against the unmutated cached table."""
-    if os.environ.get("MUTANT_UNDER_TEST", "").startswith("plant.tether"):
-        from plant.rov import tether_table
+def _tether_cache(tmp_path_factory):
+    """The tether tables' disk cache (plant/tether_cache.py) in this session's temporary
+    folder, for this process and every process it starts, never the user's.
 
-        tether_table.cache_clear()
+    Under mutmut (docs/testing.md) there is none: every mutant shares one source file,
+    so one code version, and would read the unmutated tables. Each mutant's tests also
+    run in a process forked from one that already built the default tables: without
+    clearing them, a mutant of the table's construction would be tested against them."""
+    if os.environ.get("MUTANT_UNDER_TEST"):
+        os.environ["ROV_LFM_CACHE_DIR"] = ""
+        if os.environ["MUTANT_UNDER_TEST"].startswith(("plant.tether", "plant.numerics")):
+            from plant.rov import tether_table
+
+            tether_table.cache_clear()
+    else:
+        os.environ["ROV_LFM_CACHE_DIR"] = str(tmp_path_factory.mktemp("tether-cache"))
 
 
 @pytest.fixture(scope="session")

@@ -6,6 +6,8 @@ import json
 import subprocess
 import sys
 
+import pytest
+
 from cosim.study.bench import DRIVERS
 
 
@@ -21,3 +23,11 @@ def test_quick_benchmark_reports_every_driver(tmp_path, fmu_dir):
                                      "master-10ms/floor-min", "master/plain", "master/ecospy",
                                      "master/libcosimpy"}
     assert report["peak_rss_mb"] > 0 and "master real-time factor" in out.stdout
+    from cosim.study.startup import PHASES
+
+    assert set(report["startup_s"]) == {"cold", "cached", "new-tether"}
+    for phases in report["startup_s"].values():
+        assert set(phases) == set(PHASES) and all(v > 0 for v in phases.values())
+        parts = phases["check"] + phases["extract"] + phases["regulator"] + phases["plant"]
+        assert phases["fixed"] == pytest.approx(parts, rel=1e-9)
+    assert "a run's fixed cost" in out.stdout

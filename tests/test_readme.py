@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import re
 import subprocess
 import sys
@@ -35,6 +36,7 @@ def test_snippet_runs(workdir, name):
     cmd = [sys.executable, "-c", code] if lang == "python" else ["bash", "-euo", "pipefail", "-c", code]
     env = {"PATH": f"{env_path}:/usr/bin:/bin", "HOME": str(Path.home())}
     env["TMPDIR"] = str(workdir)
+    env["ROV_LFM_CACHE_DIR"] = os.environ["ROV_LFM_CACHE_DIR"]  # conftest's, not ~/.cache
     out = subprocess.run(cmd, cwd=workdir, capture_output=True, text=True, timeout=600, env=env)
     assert out.returncode == 0, out.stdout + out.stderr
     assert out.stdout.strip(), "the snippet printed nothing"

@@ -14,6 +14,10 @@ Each repetition runs every driver once, in turn, so that the machine's drift aff
 alike; the report gives the median microseconds per step and ratios within the run.
 Setup (extraction, instantiation, the tether table) is outside the timed part, except
 for ``master``, which is timed whole, as a user runs it.
+
+Each repetition also measures a run's fixed cost in fresh processes
+(:mod:`cosim.study.startup`): ``cold`` with no tether cache, ``cached`` with the default
+table in the cache, ``new-tether`` a tether parameter set not seen before.
 """
 
 from __future__ import annotations
@@ -35,6 +39,7 @@ from cosim.fmi.instance import FmuInstance
 from cosim.master import run_cosimulation
 from cosim.plainloop import run_plain
 from cosim.results import SIGNALS
+from cosim.study import startup
 from paramspec import RovError
 from task.signals import Task
 
@@ -172,7 +177,16 @@ def run_benchmark(reg_path: Path, plant_path: Path, *, steps: int = 100_000, rep
     task = Task.paper("step")
     y_g = [task.value(k * 0.001) for k in range(steps + 1)]
     runs: dict[str, list[float]] = {d: [] for d in drivers}
+    starts: dict[str, list[dict]] = {"cold": [], "cached": [], "new-tether": []}
     with tempfile.TemporaryDirectory(prefix="cosim_bench_") as tmp:
+        cache = str(Path(tmp) / "tether-cache")
+        starts_of = {
+            "cold": lambda r: startup.measure(reg_path, plant_path, ""),
+            "cached": lambda r: startup.measure(reg_path, plant_path, cache),
+            "new-tether": lambda r: startup.measure(reg_path, plant_path, cache,
+                                                    plant_parameters={"L_c": 60.0 + r}),
+        }
+        starts_of["cached"](0)  # fills the cache with the default table
         jobs = {
             "plain": lambda: _plain(steps),
             "floor-min": lambda: _floor(reg_path, plant_path, steps, y_g, full=False),
@@ -193,7 +207,14 @@ def run_benchmark(reg_path: Path, plant_path: Path, *, steps: int = 100_000, rep
                 if report is not None:
                     us_step = runs[d][-1] / steps * 1e6
                     report(f"  repetition {r + 1}/{repeats}: {d:<13} {us_step:8.2f} us/step")
+            for kind, job in starts_of.items():
+                starts[kind].append(job(r))
+                if report is not None:
+                    report(f"  repetition {r + 1}/{repeats}: start-up {kind:<10} "
+                           f"{starts[kind][-1]['fixed']:6.3f} s")
     us = {d: statistics.median(v) / steps * 1e6 for d, v in runs.items()}
+    startup_s = {kind: {ph: statistics.median(m[ph] for m in v) for ph in startup.PHASES}
+                 for kind, v in starts.items()}
     ratios = {}
     for a, b in (("master", "floor-master"), ("master", "floor-min"), ("master-10ms", "floor-min"),
                  ("master", "plain"), ("master", "ecospy"), ("master", "libcosimpy")):
@@ -204,6 +225,7 @@ def run_benchmark(reg_path: Path, plant_path: Path, *, steps: int = 100_000, rep
         "repeats": repeats,
         "us_per_step_median": us,
         "ratios": ratios,
+        "startup_s": startup_s,
         "real_time_factor_master": 1e3 / us["master"] if "master" in us else None,
         "wall_100s_master_s": us["master"] * 1e-1 if "master" in us else None,
         "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,

@@ -1,0 +1,114 @@
+"""Tether tables kept on disk between processes, keyed by the parameters and the code.
+
+A table costs 0.1-0.3 s to build (:meth:`plant.tether.TetherTable.build`); every run of
+every process needs one, so each is kept after its first build:
+
+- **where**: ``$ROV_LFM_CACHE_DIR/tether/``, else ``$XDG_CACHE_HOME/rov-lfm-cosim/tether/``,
+  else ``~/.cache/rov-lfm-cosim/tether/``; ``ROV_LFM_CACHE_DIR=""`` turns the cache off
+  (nothing is read or written);
+- **key**: SHA-256 of the tether's parameters and of the source of the code that builds
+  the table (:data:`CODE_VERSION`), so a changed solver never reads an old table;
+- **concurrent processes**: an entry is written to a temporary file in the same folder
+  and renamed over the entry's name, so a reader sees no entry or a whole one, and two
+  processes building the same table write the same bytes;
+- **damaged entries**: an entry that does not parse, or whose parameters, version,
+  lengths or numbers are not what a table needs, is ignored, rebuilt and replaced; a
+  folder that cannot be written only costs the build.
+
+Floats go through JSON as their shortest round-trip text, so a table read back is
+bit-identical to the one built and a run gives the same numbers either way.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import json
+import math
+import os
+import tempfile
+from dataclasses import asdict
+from itertools import pairwise
+from pathlib import Path
+
+from plant import numerics, tether
+from plant.tether import TetherConfig, TetherTable
+
+__all__ = ["CODE_VERSION", "cache_dir", "cached_table", "entry_path", "load", "store"]
+
+#: Hash of the sources that compute a table.
+CODE_VERSION = hashlib.sha256(
+    b"".join(Path(m.__file__).read_bytes() for m in (tether, numerics))).hexdigest()[:16]
+_ENV = "ROV_LFM_CACHE_DIR"
+
+
+def cache_dir() -> Path | None:
+    """The folder of the tether entries, or ``None`` if the cache is off."""
+    root = os.environ.get(_ENV)
+    if root is None:
+        try:
+            xdg = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+        except (RuntimeError, KeyError):  # a host process with no home: no cache
+            return None
+        root = str(Path(xdg) / "rov-lfm-cosim")
+    return Path(root) / "tether" if root else None
+
+
+def entry_path(cfg: TetherConfig, folder: Path) -> Path:
+    """The entry of ``cfg`` in ``folder``."""
+    key = json.dumps({"version": CODE_VERSION, "config": asdict(cfg)}, sort_keys=True)
+    return folder / f"{hashlib.sha256(key.encode()).hexdigest()[:32]}.json"
+
+
+def load(cfg: TetherConfig, folder: Path) -> TetherTable | None:
+    """The table of ``cfg`` from ``folder``, or ``None`` if absent or not usable."""
+    try:
+        record = json.loads(entry_path(cfg, folder).read_text())
+        if record["version"] != CODE_VERSION or record["config"] != asdict(cfg):
+            return None
+        depths, forces, q0, dq = (record[k] for k in ("depths", "forces", "q0", "dq"))
+        numbers = [q0, dq, *depths, *forces]
+        if (len(depths) != len(forces) or len(depths) < 4 or dq <= 0.0
+                or not all(isinstance(x, float) and math.isfinite(x) for x in numbers)
+                or any(b <= a for a, b in pairwise(depths))):
+            return None
+        return TetherTable(cfg, depths, forces, q0, dq)
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+
+
+def store(table: TetherTable, folder: Path) -> None:
+    """Write ``table``'s entry into ``folder`` (atomically; any failure is ignored)."""
+    record = {"version": CODE_VERSION, "config": asdict(table.cfg), "q0": table.q0,
+              "dq": table.dq, "depths": table.depths, "forces": table.forces}
+    tmp = None
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=folder, prefix=".tmp-", suffix=".json")
+        with os.fdopen(fd, "w") as f:
+            json.dump(record, f)
+        os.replace(tmp, entry_path(table.cfg, folder))
+        tmp = None
+    except OSError:
+        pass
+    finally:
+        if tmp is not None:
+            with contextlib.suppress(OSError):
+                os.unlink(tmp)
+
+
+def cached_table(cfg: TetherConfig) -> TetherTable:
+    """The table of ``cfg``: from the cache if it holds a good one, else built (and kept).
+
+    Raises
+    ------
+    plant.tether.TetherSolveError
+        If the table cannot be built.
+    """
+    folder = cache_dir()
+    table = load(cfg, folder) if folder is not None else None
+    if table is None:
+        table = TetherTable.build(cfg)
+        if folder is not None:
+            store(table, folder)
+    return table
