@@ -125,6 +125,9 @@ def _bench(args: argparse.Namespace) -> int:
         print(f"  master real-time factor {result['real_time_factor_master']:.1f}, "
               f"100 s run {result['wall_100s_master_s']:.2f} s wall")
     print(f"  peak RSS {result['peak_rss_mb']:.0f} MB")
+    print("each FMI call of the hot loop alone (raw ctypes, the loop's own arguments):")
+    for name, us in result["us_per_call_median"].items():
+        print(f"  {name:<29} {us:6.2f} us/call")
     print("a run's fixed cost in a fresh process (check, extract, instantiate, initialize):")
     for kind, phases in result["startup_s"].items():
         print(f"  {kind:<13} {phases['fixed']:6.3f} s (plant {phases['plant']:.3f} s; "

@@ -244,8 +244,8 @@ class TetherTable:
             sols[i] = sol
         if len(sols) < 4:
             raise TetherSolveError(
-                f"the tether has a good equilibrium at only {len(sols)} of the table's "
-                f"depths (it goes slack above {ds_nodes[-len(sols) - 1]:g} m)")
+                f"the tether has a good equilibrium at only {len(sols)} depths of its "
+                f"table (none above {ds_nodes[min(sols, default=len(qs) - 1)]:g} m)")
         first = min(sols)
         qs = qs[first:]
         sols = {i - first: s for i, s in sols.items()}
@@ -345,7 +345,7 @@ class _ShapeFamily:
     solution this family holds.
     """
 
-    H_CAP = 60.0  # 1, |ln T / lam| beyond which the family is not integrated
+    H_CAP = 60.0  # 1, |ln(T / lam)| beyond which the family is not integrated
     RTOL = 1e-10  # relative tolerance of the integration in theta
 
     def __init__(self, cfg: TetherConfig) -> None:

@@ -31,3 +31,5 @@ def test_quick_benchmark_reports_every_driver(tmp_path, fmu_dir):
         parts = phases["check"] + phases["extract"] + phases["regulator"] + phases["plant"]
         assert phases["fixed"] == pytest.approx(parts, rel=1e-9)
     assert "a run's fixed cost" in out.stdout
+    calls = report["us_per_call_median"]
+    assert len(calls) == 7 and all(v > 0 for v in calls.values())

@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from plant.numerics import integrate, not_a_knot_spline
+from plant.rov import tether_table
 from plant.tether import TetherConfig, TetherSolveError, TetherTable, solve_tether
 
 
@@ -85,6 +86,59 @@ def test_table_nodes_equal_the_shooting_solution(changes):
     forces = dict(zip(table.depths, table.forces, strict=True))
     for d, sol in zip(picked, _shooting_forces(cfg, picked), strict=True):
         assert forces[d] == pytest.approx(sol.F_c, rel=1e-7), d
+
+
+def test_the_deepest_intervals_against_the_shooting_solution():
+    """Near the taut end (15-20 kN, beyond F_break but where an overload is detected) the
+    spline between nodes, against the shooting at each of the last three midpoints:
+    within 1e-4, a regression guard (measured 5.6e-6 at worst; test_plant.py checks the
+    midpoints up to 5 kN at the 0.1 % docs/model.md claims)."""
+    cfg = TetherConfig()
+    table = tether_table(cfg)
+    for j in (-2, -3, -4):
+        mid = 0.5 * (table.depths[j] + table.depths[j + 1])
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            ref = solve_tether(cfg, mid).F_c  # the taut guess converges this close
+        assert table.force(mid) == pytest.approx(ref, rel=1e-4), mid
+
+
+def test_the_table_continues_smoothly_beyond_its_nodes():
+    """Above the shallowest node and below the deepest the force continues along the
+    spline's end tangent: continuous in value (the same number from both sides) and in
+    slope: one-sided differences over h, a thousandth of the end interval, agree to 1e-2
+    (the spline's curvature changes its slope over h by about h / interval, times the
+    few units by which the slope varies over an interval)."""
+    table = tether_table(TetherConfig())
+    ends = ((table.d_min, table.forces[0], table.depths[1] - table.depths[0]),
+            (table.d_max, table.forces[-1], -(table.depths[-1] - table.depths[-2])))
+    for d, node_force, interval in ends:
+        h = 1e-3 * interval  # towards the inside
+        f = table.force(d)
+        assert f == pytest.approx(node_force, rel=1e-12)
+        slope_in = (table.force(d + h) - f) / h
+        slope_out = (f - table.force(d - h)) / h
+        assert slope_out == pytest.approx(slope_in, rel=1e-2), d
+
+
+def test_the_force_on_the_rov_is_the_line_tension_along_its_end():
+    """F_c and F_x (aft positive) are the components of -T t at the ROV: |F| = T, and
+    the family's and the shooting's agree (at 15 m, continuing from the taut end). The
+    line, bowed aft by the flow, reaches the ROV heading forward and down: it pulls the
+    vehicle up and aft (issue 13's 63-90 N aft)."""
+    from plant.tether import _ShapeFamily
+
+    cfg = TetherConfig()
+    family = _ShapeFamily(cfg)
+    p = family.first_guess(21.79)
+    for d in (21.79, 21.5, 21.0, 20.0, 18.0, 15.0):
+        sol, p = family.solve(d, p)
+    shot = _shooting_forces(cfg, [15.0], via=[21.79, 21.5, 21.0, 20.0, 18.0])[0]
+    for s in (sol, shot):
+        assert math.hypot(s.F_c, s.F_x) == pytest.approx(s.tension_rov, rel=1e-12)
+        assert 63.0 < s.F_x < 90.0 and s.F_c > 0.0
+    assert sol.F_x == pytest.approx(shot.F_x, rel=1e-7)
+    assert sol.tension_stern == pytest.approx(shot.tension_stern, rel=1e-7)
 
 
 def test_the_table_ends_where_the_line_goes_slack():

@@ -15,7 +15,8 @@ alike; the report gives the median microseconds per step and ratios within the r
 Setup (extraction, instantiation, the tether table) is outside the timed part, except
 for ``master``, which is timed whole, as a user runs it.
 
-Each repetition also measures a run's fixed cost in fresh processes
+Then the cost of each FMI call the hot loop makes, alone (``us_per_call_median``), and
+each repetition also measures a run's fixed cost in fresh processes
 (:mod:`cosim.study.startup`): ``cold`` with no tether cache, ``cached`` with the default
 table in the cache, ``new-tether`` a tether parameter set not seen before.
 """
@@ -104,6 +105,46 @@ def _floor(reg_path: Path, plant_path: Path, n: int, y_g: list[float], full: boo
             rd(rc, t, 0.001, 1)
             pg(pc, p_out, npl, out_p)
         return time.perf_counter() - t0
+
+
+def _call_costs(reg_path: Path, plant_path: Path, n: int) -> dict[str, float]:
+    """Microseconds per call of each FMI function the master's hot loop makes, through
+    the raw ctypes pointers (what the loop itself pays), with the arguments it passes:
+    ``n`` calls each, less the same loop with no call. ``doStep`` advances 1 ms."""
+    c_double, c_uint, c_int = ctypes.c_double, ctypes.c_uint, ctypes.c_int
+    with _raw_pair(reg_path, plant_path) as (reg, pl):
+        vr = lambda f, names: (c_uint * len(names))(*[f.vr(x) for x in names])  # noqa: E731
+        r_in, r_out = vr(reg, ["y_g", "y"]), vr(reg, ["u", "u_hat", "e_i", "chi_i"])
+        r_sat, p_in, p_out = vr(reg, ["saturated"]), vr(pl, ["u"]), vr(pl, ["y", "v", "F_c"])
+        in2, out4, out3 = (c_double * 2)(-10.0, -10.0), (c_double * 4)(), (c_double * 3)()
+        u1, sat = (c_double * 1)(0.0), (c_int * 1)()
+        rs, rg, rb, rd, rc = reg.raw
+        ps, pg, _, pd, pc = pl.raw
+        calls = {
+            "regulator fmi2SetReal (2)": lambda: rs(rc, r_in, 2, in2),
+            "regulator fmi2GetReal (4)": lambda: rg(rc, r_out, 4, out4),
+            "regulator fmi2GetBoolean (1)": lambda: rb(rc, r_sat, 1, sat),
+            "regulator fmi2DoStep": lambda: rd(rc, next(clock) * 0.001, 0.001, 1),
+            "plant fmi2SetReal (1)": lambda: ps(pc, p_in, 1, u1),
+            "plant fmi2GetReal (3)": lambda: pg(pc, p_out, 3, out3),
+            "plant fmi2DoStep": lambda: pd(pc, next(clock) * 0.001, 0.001, 1),
+        }
+        costs = {}
+        for name, call in calls.items():
+            if name.endswith("fmi2DoStep"):
+                clock = iter(range(10**9))  # each FMU's own time runs from 0
+            if call() != 0:  # a call that fails would time its error path
+                raise DriverError(f"{name} did not return fmi2OK")
+            t0 = time.perf_counter()
+            for _ in range(n):
+                call()
+            costs[name] = time.perf_counter() - t0
+        nothing = lambda: None  # noqa: E731
+        t0 = time.perf_counter()
+        for _ in range(n):
+            nothing()
+        empty = time.perf_counter() - t0
+    return {k: (v - empty) / n * 1e6 for k, v in costs.items()}
 
 
 def _master(reg_path: Path, plant_path: Path, n: int, out_dir: Path,
@@ -212,7 +253,9 @@ def run_benchmark(reg_path: Path, plant_path: Path, *, steps: int = 100_000, rep
                 if report is not None:
                     report(f"  repetition {r + 1}/{repeats}: start-up {kind:<10} "
                            f"{starts[kind][-1]['fixed']:6.3f} s")
+        calls = [_call_costs(reg_path, plant_path, min(steps, 20_000)) for _ in range(repeats)]
     us = {d: statistics.median(v) / steps * 1e6 for d, v in runs.items()}
+    call_us = {k: statistics.median(c[k] for c in calls) for k in calls[0]}
     startup_s = {kind: {ph: statistics.median(m[ph] for m in v) for ph in startup.PHASES}
                  for kind, v in starts.items()}
     ratios = {}
@@ -226,6 +269,7 @@ def run_benchmark(reg_path: Path, plant_path: Path, *, steps: int = 100_000, rep
         "us_per_step_median": us,
         "ratios": ratios,
         "startup_s": startup_s,
+        "us_per_call_median": call_us,
         "real_time_factor_master": 1e3 / us["master"] if "master" in us else None,
         "wall_100s_master_s": us["master"] * 1e-1 if "master" in us else None,
         "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
