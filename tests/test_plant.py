@@ -254,6 +254,47 @@ def test_payload_current_and_efficiency_act_when_set():
     assert eff.F_p == pytest.approx(0.7 * Thruster().force(0.5, eff.v))
 
 
+def test_payload_and_current_act_from_their_instant_on():
+    """Before t_payload (t_current) the plant is the neutral one exactly; from that
+    instant on, inclusive, the payload (the new current) acts."""
+    base = RovModel()
+    base.t, base.y, base.v, base.u = 0.0, -10.0, 0.3, 0.4
+    base.evaluate()
+    pay = RovModel(RovParameters(m_payload=40.0, W_payload=124.3, t_payload=0.5))
+    cur = RovModel(RovParameters(dv_wg=1.0, t_current=0.5))
+    for m in (pay, cur):
+        m.y, m.v, m.u = base.y, base.v, base.u
+        m.t = 0.4999
+        m.evaluate()
+        assert (m.a, m.F_c) == (base.a, base.F_c)
+        m.t = 0.5
+        m.evaluate()
+    assert pay.a == pytest.approx((base.a * 100.0 - 124.3) / 140.0, rel=1e-12)
+    assert cur.F_c == pytest.approx(base.F_c * (1.5 / 2.5) ** 2, rel=2e-3)
+
+
+def test_plant_refusals_name_the_parameter_its_value_and_range():
+    """The three refusals of RovParameters.validate beyond the per-parameter bounds, at
+    their boundaries, with the message in full (and the nearest valid values pass)."""
+    taut = TetherConfig().taut_depth
+    cases = [
+        ({"L_c": 45.0}, "parameter L_c = 45.0 m is invalid: valid is (x_c = 45, inf): "
+                        "longer than the straight distance the tether must span"),
+        ({"v_vg": -1.0}, "parameter v_vg = -1.0 m/s is invalid: valid is values giving "
+                         "water speed past the system v_vg - v_wg > 0 m/s (got 0)"),
+        ({"dv_wg": 2.5}, "parameter dv_wg = 2.5 m/s is invalid: valid is values giving "
+                         "water speed past the system v_vg - v_wg > 0 m/s (got 0)"),
+        ({"y0": -taut}, f"parameter y0 = {-taut!r} m is invalid: valid is (-21.79, inf): "
+                        "shallower than the depth where the tether is taut"),
+    ]
+    for changes, message in cases:
+        with pytest.raises(ParameterError) as info:
+            RovParameters(**changes).validate()
+        assert str(info.value) == message
+    for fine in ({"v_vg": -0.5}, {"dv_wg": 2.4}, {"y0": -taut + 1e-9}):
+        RovParameters(**fine).validate()
+
+
 def test_input_is_clamped():
     m = RovModel()
     assert m.set_input(1.7) is True and m.u == 1.0

@@ -38,8 +38,8 @@ def test_spline_needs_four_values():
 def test_integration_against_closed_forms():
     """y' = y and the harmonic oscillator: the error stays within a few rtol per unit of
     growth (the control is per step, relative to |y|; 40 steps' worth of error for the
-    exponential's 20 e-foldings, measured 3e-10), and exact() is as good as the steps
-    while the Hermite interpolant is not (measured 1e-8 against 1e-10)."""
+    exponential's 20 e-foldings, measured 4e-10), and exact() is as good as the steps
+    while the Hermite interpolant is not (measured 3.8e-9 against 4.4e-11)."""
     rtol = 1e-10
     expo = integrate(lambda t, y: [y[0]], 0.0, [1.0], 20.0, rtol=rtol)
     assert expo.t[-1] == 20.0
@@ -49,7 +49,9 @@ def test_integration_against_closed_forms():
     mids = [0.5 * (a + b) for a, b in zip(osc.t, osc.t[1:], strict=False)]
     exact = max(abs(osc.exact(t)[0] - math.sin(t)) for t in mids)
     interp = max(abs(osc(t)[0] - math.sin(t)) for t in mids)
-    assert exact < 1e-9 < interp
+    # The interpolant's own bound, h^4 / 384 times max |y^(4)| (1 here): 5e-9 for the
+    # largest step, 0.037 rad (measured 3.8e-9); 1e-7 leaves room for other step choices.
+    assert exact < 1e-9 < interp < 1e-7
 
 
 def test_integration_stops_where_told():
