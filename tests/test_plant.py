@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from paramspec import ParameterError
-from plant.propulsion import Thruster
+from plant.propulsion import PropulsionParameters, Thruster
 from plant.rov import RovModel, RovParameters, tether_table
 from plant.tether import TetherConfig, solve_tether
 from regulator.tuning import alpha2_range_from_map
@@ -293,6 +293,19 @@ def test_plant_refusals_name_the_parameter_its_value_and_range():
         assert str(info.value) == message
     for fine in ({"v_vg": -0.5}, {"dv_wg": 2.4}, {"y0": -taut + 1e-9}):
         RovParameters(**fine).validate()
+
+
+def test_driver_gain_and_density_reach_the_thruster():
+    """k_u and rho of the plant are the thruster's (a mutation run found no test that
+    would notice the thruster built with its own defaults)."""
+    p = RovParameters(k_u=280.0, rho=1000.0)
+    m = RovModel(p)
+    m.v, m.u = 0.2, 0.6
+    m.evaluate()
+    expected = Thruster(PropulsionParameters(k_u=280.0), rho=1000.0).force(0.6, 0.2)
+    assert m.F_p == expected > 0.0
+    assert expected not in (Thruster(PropulsionParameters(k_u=280.0)).force(0.6, 0.2),
+                            Thruster(rho=1000.0).force(0.6, 0.2))
 
 
 def test_input_is_clamped():

@@ -65,11 +65,16 @@ def _raw_pair(reg_path: Path, plant_path: Path) -> Iterator[tuple[FmuInstance, F
         yield reg, pl
 
 
+def _value_references(fmu: FmuInstance, names: list[str]):
+    """A ctypes array of the value references of ``names`` in ``fmu``."""
+    return (ctypes.c_uint * len(names))(*[fmu.vr(x) for x in names])
+
+
 def _floor(reg_path: Path, plant_path: Path, n: int, y_g: list[float], full: bool) -> float:
     """Raw ctypes loop; ``full`` makes the master's calls and records like it."""
-    c_double, c_uint, c_int = ctypes.c_double, ctypes.c_uint, ctypes.c_int
+    c_double, c_int = ctypes.c_double, ctypes.c_int
     with _raw_pair(reg_path, plant_path) as (reg, pl):
-        vr = lambda f, names: (c_uint * len(names))(*[f.vr(x) for x in names])  # noqa: E731
+        vr = _value_references
         r_in, r_out = vr(reg, ["y_g", "y"]), vr(reg, ["u", "u_hat", "e_i", "chi_i"] if full else ["u"])
         r_sat, p_in = vr(reg, ["saturated"]), vr(pl, ["u"])
         p_out = vr(pl, ["y", "v", "F_c"] if full else ["y"])
@@ -111,9 +116,9 @@ def _call_costs(reg_path: Path, plant_path: Path, n: int) -> dict[str, float]:
     """Microseconds per call of each FMI function the master's hot loop makes, through
     the raw ctypes pointers (what the loop itself pays), with the arguments it passes:
     ``n`` calls each, less the same loop with no call. ``doStep`` advances 1 ms."""
-    c_double, c_uint, c_int = ctypes.c_double, ctypes.c_uint, ctypes.c_int
+    c_double, c_int = ctypes.c_double, ctypes.c_int
     with _raw_pair(reg_path, plant_path) as (reg, pl):
-        vr = lambda f, names: (c_uint * len(names))(*[f.vr(x) for x in names])  # noqa: E731
+        vr = _value_references
         r_in, r_out = vr(reg, ["y_g", "y"]), vr(reg, ["u", "u_hat", "e_i", "chi_i"])
         r_sat, p_in, p_out = vr(reg, ["saturated"]), vr(pl, ["u"]), vr(pl, ["y", "v", "F_c"])
         in2, out4, out3 = (c_double * 2)(-10.0, -10.0), (c_double * 4)(), (c_double * 3)()
