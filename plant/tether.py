@@ -386,10 +386,7 @@ class _ShapeFamily:
         for _ in range(3142):
             b = a + 1e-3 * direction
             if self._D(b) * sign <= 0.0:
-                for _ in range(60):  # bisection to below 1e-15 rad
-                    m = 0.5 * (a + b)
-                    a, b = (m, b) if self._D(m) * sign > 0.0 else (a, m)
-                return a - 1e-9 * direction
+                return _bisect(self._D, a, b) - 1e-9 * direction
             a = b
         return self.theta_taut + math.pi * direction
 
@@ -434,10 +431,7 @@ class _ShapeFamily:
         candidates = [lo, hi]
         for x, y in pairwise(grid):
             if self._E(x) * self._E(y) < 0.0:
-                for _ in range(60):
-                    m = 0.5 * (x + y)
-                    x, y = (m, y) if self._E(m) * self._E(x) > 0.0 else (x, m)
-                candidates.append(x)
+                candidates.append(_bisect(self._E, x, y))
         return min(self.values(t, exact=True)[0] for t in candidates)
 
     def _newton(self, depth: float, p: tuple[float, float, float], *, exact: bool,
@@ -483,6 +477,16 @@ class _ShapeFamily:
         T = abs(q) * math.sqrt(c**3 / (24.0 * max(cfg.L_c - c, 1e-12)))
         turn = q * c / T
         return (math.log(T) - self.values(theta)[0], theta + 0.5 * turn, theta - 0.5 * turn)
+
+
+def _bisect(f, a: float, b: float) -> float:
+    """The end on ``a``'s side of ``[a, b]`` after 60 halvings (below 1e-15 rad for the
+    angles here) of an interval where ``f`` changes sign."""
+    sign = math.copysign(1.0, f(a))
+    for _ in range(60):
+        m = 0.5 * (a + b)
+        a, b = (m, b) if f(m) * sign > 0.0 else (a, m)
+    return a
 
 
 def _solve3(a: list[list[float]], b: list[float]) -> list[float]:
