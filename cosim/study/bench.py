@@ -254,7 +254,10 @@ def run_benchmark(reg_path: Path, plant_path: Path, *, steps: int = 100_000, rep
                     us_step = runs[d][-1] / steps * 1e6
                     report(f"  repetition {r + 1}/{repeats}: {d:<13} {us_step:8.2f} us/step")
             for kind, job in starts_of.items():
-                starts[kind].append(job(r))
+                try:
+                    starts[kind].append(job(r))
+                except startup.StartupError as exc:
+                    raise DriverError(str(exc)) from None
                 if report is not None:
                     report(f"  repetition {r + 1}/{repeats}: start-up {kind:<10} "
                            f"{starts[kind][-1]['fixed']:6.3f} s")

@@ -17,9 +17,15 @@ import sys
 import time
 from pathlib import Path
 
-__all__ = ["PHASES", "measure"]
+from paramspec import RovError
+
+__all__ = ["PHASES", "StartupError", "measure"]
 
 PHASES = ("imports", "check", "extract", "regulator", "plant", "fixed")
+
+
+class StartupError(RovError, RuntimeError):
+    """The measuring child process failed."""
 
 
 def _phases(reg_path: Path, plant_path: Path, plant_parameters: dict[str, float]) -> dict:
@@ -53,7 +59,7 @@ def measure(reg_path: Path, plant_path: Path, cache: str, *,
         env=os.environ | {"ROV_LFM_CACHE_DIR": cache}, capture_output=True, text=True,
         timeout=300, cwd=Path(__file__).resolve().parents[2])
     if out.returncode != 0:
-        raise RuntimeError(f"start-up measurement failed: {out.stderr.strip()[-500:]}")
+        raise StartupError(f"start-up measurement failed: {out.stderr.strip()[-500:]}")
     return json.loads(out.stdout)
 
 
