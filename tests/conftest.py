@@ -9,6 +9,38 @@ import pytest
 
 from cosim.fmi.build import SSP_NAME, build_all
 
+#: The longest tests (s, setup and call, from ``pytest --durations`` on the project's
+#: 2-core machine, 2026-12-16), started first: xdist's workers then share the rest of
+#: the suite instead of one of them running the hour-long run alone at the end (14 min
+#: of wall time for 21 min of CPU when it came last). A stale value only costs balance.
+_LONGEST_S = {
+    "test_long_runs.py::test_an_hour_at_1_ms_with_bounded_memory": 335,
+    "test_docs_numbers.py::test_the_compare_tables_are_what_a_fresh_comparison_gives": 127,
+    "test_campaign.py::test_a_worker_that_dies_mid_campaign_does_not_end_it": 71,
+    "test_metrics.py::test_blocks_cut_anywhere_give_the_same_metrics": 70,
+    "test_compare.py::test_compare_writes_table_figures_and_docs_section": 39,
+    "test_third_party.py::test_libcosimpy_runs_the_ssp": 39,
+    "test_metrics.py::test_the_master_measures_what_the_offline_reference_measures": 37,
+    "test_long_runs.py::test_200_runs_in_one_process_without_memory_growth": 35,
+    "test_overshoot.py::test_exit_prediction_removes_the_overshoot": 33,
+    "test_campaign.py::test_a_killed_campaign_resumes_to_the_uninterrupted_results": 32,
+    "test_docs_numbers.py::test_the_readme_table_is_what_the_runs_give": 29,
+    "test_closed_loop.py::test_fmus_equal_the_plain_models": 28,
+    "test_campaign.py::test_the_same_campaign_on_a_real_cluster_gives_the_same_rows": 25,
+    "test_campaign.py::test_an_unreachable_scheduler_is_exit_2_after_the_connect_timeout": 25,
+    "test_campaign.py::test_a_small_campaign_has_a_row_per_run_with_the_sampled_values": 21,
+    "test_readme.py::test_snippet_runs": 20,
+}
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """The longest tests first (a stable sort: the rest keep their order)."""
+    def expected_s(item: pytest.Item) -> float:
+        name = getattr(item, "originalname", item.name)
+        return _LONGEST_S.get(f"{item.path.name}::{name}", 0.0)
+
+    items.sort(key=expected_s, reverse=True)
+
 
 @pytest.fixture(scope="session", autouse=True)
 def _tether_cache(tmp_path_factory):

@@ -141,23 +141,44 @@ def test_a_bad_spec_file_is_refused_naming_it(fmu_dir, tmp_path):
         assert out.returncode == 2 and str(bad) in out.stderr and needle in out.stderr, out.stderr
 
 
-def test_an_unreachable_scheduler_is_exit_2_within_30_s(fmu_dir, tmp_path):
-    t0 = time.monotonic()
-    out = _cli(*SMALL, "--scheduler", "tcp://127.0.0.1:9", "--fmu-dir", str(fmu_dir),
-               "--out", str(tmp_path / "c"), timeout=60)
-    assert out.returncode == 2 and "cannot connect" in out.stderr, out.stderr
-    assert time.monotonic() - t0 < 30  # the 20 s connect timeout, plus start-up
+def test_an_unreachable_scheduler_is_exit_2_after_the_connect_timeout(fmu_dir, tmp_path):
+    def timed(address: str, out: str) -> tuple[subprocess.CompletedProcess, float]:
+        t0 = time.monotonic()
+        res = _cli(*SMALL, "--scheduler", address, "--fmu-dir", str(fmu_dir),
+                   "--out", str(tmp_path / out), timeout=120)
+        return res, time.monotonic() - t0
+
+    # An address of an unknown scheme fails at the same point without waiting: its wall
+    # time is the command's own start-up, measured here because a loaded machine
+    # stretches it (2 s quiet, 14 s seen beside a mutation run).
+    fast, startup_s = timed("bogus://x", "a")
+    assert fast.returncode == 2 and "unknown address scheme" in fast.stderr, fast.stderr
+    out, wall_s = timed("tcp://127.0.0.1:9", "b")  # nothing listens on port 9
+    assert out.returncode == 2 and "cannot connect within 20 s" in out.stderr, out.stderr
+    # 20 s of retries (measured 20.0 s beyond the start-up, quiet), plus up to half a
+    # start-up more: two start-ups on one loaded machine differ that much (a guard).
+    assert wall_s - startup_s < 20.0 + 0.5 * startup_s + 2.0
 
 
 # -- real campaigns --------------------------------------------------------------------------
 
 @pytest.fixture(scope="module")
 def small_campaign(fmu_dir, tmp_path_factory):
-    """The small campaign run once, uninterrupted, on a local cluster of 2 workers."""
+    """The small campaign run once, uninterrupted, on a local cluster of 2 workers, with
+    a temp folder of its own beside ``out`` (``tmp``)."""
     out = tmp_path_factory.mktemp("campaign") / "small"
-    res = _cli(*SMALL, "--workers", "2", "--fmu-dir", str(fmu_dir), "--out", str(out))
+    (out.parent / "tmp").mkdir()
+    res = _cli(*SMALL, "--workers", "2", "--fmu-dir", str(fmu_dir), "--out", str(out),
+               env=os.environ | {"TMPDIR": str(out.parent / "tmp")})
     assert res.returncode == 0, res.stderr
     return out, res
+
+
+def test_a_campaign_leaves_nothing_in_the_temp_folder(small_campaign):
+    # Dask's scheduler made $TMPDIR/dask-scratch-space and left it, until it was given
+    # the campaign's own temporary folder.
+    out, _ = small_campaign
+    assert list((out.parent / "tmp").iterdir()) == []
 
 
 def test_a_small_campaign_has_a_row_per_run_with_the_sampled_values(small_campaign, fmu_dir):
@@ -309,7 +330,9 @@ def test_a_folder_of_another_campaign_is_refused(small_campaign, fmu_dir):
 def dask_cluster(tmp_path):
     """``dask scheduler`` and two ``dask worker`` processes on 127.0.0.1, stopped after."""
     sched_file = tmp_path / "scheduler.json"
+    # DASK_TEMPORARY_DIRECTORY: else a dask-scratch-space folder is left in /tmp.
     env = os.environ | {"DASK_DISTRIBUTED__SCHEDULER__ALLOWED_FAILURES": "1",
+                        "DASK_TEMPORARY_DIRECTORY": str(tmp_path),
                         "PYTHONPATH": str(Path(__file__).resolve().parent.parent)}
     bindir = Path(sys.executable).parent
     procs = [subprocess.Popen([str(bindir / "dask"), "scheduler", "--host", "127.0.0.1",

@@ -51,9 +51,11 @@ def test_libcosimpy_runs_the_ssp(ssp_file, plant_fmu, ours):
     assert np.max(np.abs(y - ours["y"][:n])) <= 1e-9
 
 
-def test_ecospy_runs_the_ssp(ssp_file, ours):
+def test_ecospy_runs_the_ssp(ssp_file, ours, tmp_path, monkeypatch):
     from ecospy import EcosSimulation
 
+    # ecos unpacks the SSP into $TMPDIR/ecos_ssp_<uuid> and leaves it there.
+    monkeypatch.setenv("TMPDIR", str(tmp_path))
     sim = EcosSimulation(step_size=0.001, ssp_path=str(ssp_file))
     try:
         sim.init(parameter_set="paper")

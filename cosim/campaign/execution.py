@@ -238,6 +238,8 @@ def run_tasks(tasks: list[RunTask], regulator_blobs: dict[str, FmuBlob], plant: 
             # cosim_<pid>_: a later run removes it if this process is killed.
             local = Path(stack.enter_context(tempfile.TemporaryDirectory(
                 prefix=f"cosim_{os.getpid()}_dask_")))
+            # The scheduler's scratch space too (else $TMPDIR/dask-scratch-space stays).
+            stack.enter_context(dask.config.set({"temporary-directory": str(local)}))
             cluster = stack.enter_context(LocalCluster(
                 # Loopback only; its HTTP server on a free port (8787 may be taken).
                 n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
