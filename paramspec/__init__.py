@@ -201,10 +201,29 @@ class SlaveSpec:
         Dataclass whose :func:`param` fields are the FMU's tunable parameters.
     signals : tuple of Signal
         The other variables, in registration order (after the parameters).
+    feedthrough : dict of str to tuple of str
+        Output name -> the inputs it depends on directly: setting one of them changes
+        the output before the next ``doStep`` (the model description's
+        ``dependencies``). An output not listed depends on no input: it changes only
+        in ``doStep``.
     """
 
     parameters: type | None
     signals: tuple[Signal, ...]
+    feedthrough: dict[str, tuple[str, ...]] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        outputs = {s.name for s in self.signals if s.causality == "output"}
+        inputs = {s.name for s in self.signals if s.causality == "input"}
+        for out, deps in self.feedthrough.items():
+            if out not in outputs or not set(deps) <= inputs:
+                raise ValueError(f"feedthrough {out!r} <- {deps!r}: outputs are {sorted(outputs)}, "
+                                 f"inputs {sorted(inputs)}")
+
+    def dependencies(self, output: str) -> tuple[str, ...]:
+        """The inputs ``output`` depends on directly, in declaration order."""
+        deps = self.feedthrough.get(output, ())
+        return tuple(s.name for s in self.signals if s.name in deps)
 
     def signal(self, name: str) -> Signal:
         """The declared signal ``name`` (KeyError if none)."""

@@ -295,6 +295,9 @@ def regulator_adapter(law_cls: type, spec: SlaveSpec):
     def decorate(cls: type) -> type:
         for name, fn in methods.items():
             setattr(cls, name, fn)
+        # The one constraint canHandleVariableCommunicationStepSize does not express.
+        cls.description = (f"{cls.description}. Each doStep must be a whole multiple of the "
+                           "parameter T_delta (within 1e-9 relative)")
         abc.update_abstractmethods(cls)  # do_step was abstract when the class was made
         return fast_access(cls)
     return decorate

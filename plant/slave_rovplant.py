@@ -30,8 +30,10 @@ from plant.rov import RovModel, RovParameters
 from plant.signals import SIGNALS
 from plant.tether import TetherSolveError
 
-#: What the FMU declares; read by the adapter and by the build.
-SLAVE = SlaveSpec(RovParameters, SIGNALS)
+#: What the FMU declares; read by the adapter and by the build. Setting ``u`` changes
+#: the thrust and the acceleration at once; the state and the other forces only in doStep
+#: (so a regulator whose ``u`` depends on ``y`` forms no algebraic loop with the plant).
+SLAVE = SlaveSpec(RovParameters, SIGNALS, feedthrough={"F_p": ("u",), "a": ("u",)})
 
 
 @support.fast_access

@@ -21,7 +21,9 @@ SLAVE = SlaveSpec(InverseParameters, (
     Y_G, Y, V, Y_G_DOT, Y_G_DDOT, U,
     replace(U_HAT, description=f"{U_HAT.description} (model inverse)"), E, A_D,
     replace(SATURATED, description="saturation flag: the model inverse is outside "
-                                   "[u_min, u_max]")))
+                                   "[u_min, u_max]")),
+    feedthrough={"e": ("y_g", "y")} | dict.fromkeys(
+        ("u", "u_hat", "a_d", "saturated"), ("y_g", "y", "v", "y_g_dot", "y_g_ddot")))
 
 
 @regulator_adapter(Controller, SLAVE)

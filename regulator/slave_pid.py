@@ -13,7 +13,8 @@ from regulator.pid import PidParameters, PidRegulator
 from regulator.signals import E_I, U_HAT, Y_G, E, U, Y, saturation_flag
 
 SLAVE = SlaveSpec(PidParameters, (Y_G, Y, U, U_HAT, E, E_I,
-                                  saturation_flag("the integral holds")))
+                                  saturation_flag("the integral holds")),
+                  feedthrough=dict.fromkeys(("u", "u_hat", "e", "saturated"), ("y_g", "y")))
 
 
 @regulator_adapter(PidRegulator, SLAVE)

@@ -6,19 +6,32 @@ import shutil
 from contextlib import contextmanager
 
 from fmpy import extract, read_model_description
-from fmpy.fmi2 import FMU2Slave
+from fmpy.fmi2 import FMU2Slave, defaultCallbacks, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
 
 
 @contextmanager
-def open_slave(path, name="instance", parameters=None, start=0.0):
-    """Yield ``(slave, vr)``: an initialized FMU2Slave and a name -> value reference map."""
+def open_slave(path, name="instance", parameters=None, start=0.0, messages=None):
+    """Yield ``(slave, vr)``: an initialized FMU2Slave and a name -> value reference map.
+
+    With a list ``messages``, the FMU's log goes there as ``(instance name, status,
+    category, message)`` tuples of str and int instead of fmpy's printing."""
     md = read_model_description(str(path))
     folder = extract(str(path))
     vr = {v.name: v.valueReference for v in md.modelVariables}
     slave = FMU2Slave(guid=md.guid, unzipDirectory=folder,
                       modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
+    callbacks = None
+    if messages is not None:
+        @fmi2CallbackLoggerTYPE
+        def logger(env, instance, status, category, message):
+            messages.append((instance.decode(), status, category.decode(), message.decode()))
+
+        callbacks = fmi2CallbackFunctions(
+            logger=logger, allocateMemory=defaultCallbacks.allocateMemory,
+            freeMemory=defaultCallbacks.freeMemory, stepFinished=defaultCallbacks.stepFinished,
+            componentEnvironment=None)
     try:
-        slave.instantiate()
+        slave.instantiate(callbacks=callbacks)
         slave.setupExperiment(startTime=start)
         slave.enterInitializationMode()
         for key, value in (parameters or {}).items():

@@ -146,6 +146,83 @@ def test_calls_out_of_order_and_bad_references(fmu_dir, logged, fmu):
     s.terminate()
 
 
+FMUS = ["Regulator", "PidRegulator", "InverseDynamics", "RovPlant", "Task"]
+
+
+@pytest.mark.parametrize("fmu", FMUS)
+def test_after_terminate_only_reading_reset_and_free_remain(fmu_dir, logged, fmu):
+    """pythonfmu's binary answered fmi2OK to fmi2DoStep and fmi2SetReal after
+    fmi2Terminate. The FMI 2.0 state machine allows the getters there (the final values)."""
+    f = logged(fmu_dir / f"{fmu}.fmu")
+    s = f.slave
+    _init_with(f)
+    s.doStep(0.0, 0.001)
+    out = next(v for v in f.md.modelVariables if v.causality == "output" and v.type == "Real")
+    final = s.getReal([out.valueReference])
+    s.terminate()
+    assert s.getReal([out.valueReference]) == final
+    inp = next((v for v in f.md.modelVariables if v.causality == "input"), out)
+    for name, call in (("fmi2DoStep", lambda: s.doStep(0.001, 0.001)),
+                       ("fmi2SetReal", lambda: s.setReal([inp.valueReference], [0.0])),
+                       ("fmi2EnterInitializationMode", s.enterInitializationMode),
+                       ("fmi2Terminate", s.terminate)):
+        del f.messages[:]
+        with pytest.raises(FMICallException, match="status 3"):
+            call()
+        assert f.messages == [f"{name} refused: the instance is terminated (fmi2Reset or "
+                              "fmi2FreeInstance, or read its values)"]
+    s.reset()  # and the instance runs again
+    _init_with(f)
+    s.doStep(0.0, 0.001)
+
+
+@pytest.mark.parametrize("fmu", ["Regulator", "RovPlant"])
+def test_a_step_starts_where_the_last_one_ended(fmu_dir, logged, fmu):
+    """A communication point that is not finite, goes back, or skips ahead (beyond a
+    relative 1e-9) is refused; pythonfmu's binary accepted each."""
+    f = logged(fmu_dir / f"{fmu}.fmu")
+    s = f.slave
+    _init_with(f)  # the experiment starts at 0 s
+    for t, say in ((math.nan, "currentCommunicationPoint nan s is not finite"),
+                   (0.002, "currentCommunicationPoint 0.002 s is not where the last step "
+                           "ended, 0 s")):
+        del f.messages[:]
+        with pytest.raises(FMICallException, match="status 3"):
+            s.doStep(t, 0.001)
+        assert f.messages == [f"fmi2DoStep refused: {say}"], f.messages
+    for k in range(3):
+        s.doStep(k * 0.001, 0.001)  # k dt, not the sum of the steps: both are accepted
+    for t in (0.002, 0.004, math.inf):
+        with pytest.raises(FMICallException, match="status 3"):
+            s.doStep(t, 0.001)
+    s.doStep(0.003 * (1 + 5e-10), 0.001)  # inside 1e-9 relative: a master's rounding
+
+
+def test_a_freed_instance_is_refused_and_freeing_it_again_does_nothing(regulator_fmu):
+    """pythonfmu's binary crashed the host (SIGSEGV) on a second fmi2FreeInstance. In a
+    child process, so that a crash fails this test instead of the test worker."""
+    script = f"""
+from ctypes import c_double, c_uint
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import FMU2Slave
+md = read_model_description({str(regulator_fmu)!r})
+s = FMU2Slave(guid=md.guid, unzipDirectory=extract({str(regulator_fmu)!r}),
+              modelIdentifier="Regulator", instanceName="x")
+s.instantiate()
+c, dll = s.component, s.dll
+dll.fmi2FreeInstance(c)
+vr, v = (c_uint * 1)(0), (c_double * 1)()
+print("after free:", dll.fmi2DoStep(c, c_double(0.0), c_double(0.001), 1),
+      dll.fmi2GetReal(c, vr, 1, v), dll.fmi2Terminate(c))
+dll.fmi2FreeInstance(c)
+print("freed twice")
+"""
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                         timeout=120, cwd=Path(regulator_fmu).parent)
+    assert out.returncode == 0, (out.returncode, out.stderr)
+    assert out.stdout.split("\n")[:2] == ["after free: 3 3 3", "freed twice"]
+
+
 def test_reset_returns_to_the_initial_state(plant_fmu):
     f = Logged(plant_fmu)
     try:

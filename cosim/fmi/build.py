@@ -19,6 +19,7 @@ import subprocess
 import sys
 import sysconfig
 import tempfile
+import tomllib
 import uuid
 import zipfile
 from collections.abc import Callable
@@ -27,7 +28,7 @@ from pathlib import Path
 from xml.etree import ElementTree as ET
 
 from cosim.errors import BuildError
-from paramspec import SlaveSpec
+from paramspec import SlaveSpec, specs
 
 __all__ = [
     "FMU_NAMES", "BuildError", "FmuSource", "build_all", "build_fmu", "compile_shim",
@@ -40,6 +41,8 @@ SHIM_SOURCE = Path(__file__).resolve().parent / "shim" / "fmu_shim.c"
 PYTHON_PATHS_ENTRY = "resources/python_paths.txt"
 #: Inside the archive: the hash of the sources it was built from.
 SOURCE_HASH_ENTRY = "resources/source_hash.txt"
+#: Inside the archive: the GUID, which the FMU's binary compares with the host's.
+GUID_ENTRY = "resources/guid.txt"
 _ZIP_TIME = (1980, 1, 1, 0, 0, 0)
 _GUID_NAMESPACE = uuid.UUID("6f1c2b9e-3a57-4c4e-9d0e-0b7c1f5e2a10")
 
@@ -86,7 +89,8 @@ class FmuSource:
 
     def files(self) -> list[Path]:
         """Every source file the FMU is built from, sorted."""
-        out = [Path(__file__).resolve(), SHIM_SOURCE]
+        # pyproject.toml: the version the model description states.
+        out = [Path(__file__).resolve(), SHIM_SOURCE, ROOT / "pyproject.toml"]
         for pkg in self.packages:
             out += [p for p in pkg.rglob("*.py") if "__pycache__" not in p.parts]
         return sorted(set(out))
@@ -135,21 +139,39 @@ def fmu_is_current(path: Path, src: FmuSource) -> bool:
         return False
 
 
-def _variable_metadata(src: FmuSource) -> tuple[dict[str, str], dict[str, tuple[float, float]]]:
-    """Units and bounds of every Real variable, from the slave module's declarations."""
-    spec: SlaveSpec = importlib.import_module(src.module).SLAVE
-    return spec.units(), spec.ranges()
+#: The paper's experiment as the master runs it by default: 100 s at the 1 ms control
+#: period (s); a regulator's step is its default T_delta.
+DEFAULT_EXPERIMENT = {"startTime": 0.0, "stopTime": 100.0, "stepSize": 0.001}
+
+
+def _version() -> str:
+    """The project's version, from the source tree being built."""
+    with open(ROOT / "pyproject.toml", "rb") as fh:
+        return tomllib.load(fh)["project"]["version"]
+
+
+def _default_experiment(spec: SlaveSpec) -> ET.Element:
+    values = dict(DEFAULT_EXPERIMENT)
+    if spec.parameters is not None and "T_delta" in specs(spec.parameters):
+        values["stepSize"] = specs(spec.parameters)["T_delta"][1]
+    return ET.Element("DefaultExperiment", {k: f"{v:.16g}" for k, v in values.items()})
 
 
 def _complete_model_description(xml: bytes, src: FmuSource) -> ET.Element:
-    units, ranges = _variable_metadata(src)
+    spec: SlaveSpec = importlib.import_module(src.module).SLAVE
+    units, ranges = spec.units(), spec.ranges()
     root = ET.fromstring(xml)
     root.attrib.pop("generationDateAndTime", None)
+    root.set("version", _version())
+    # pythonfmu writes "true", but its binary allocates through the host's callbacks.
+    root.find("CoSimulation").set("canNotUseMemoryManagementFunctions", "false")
     variables = root.find("ModelVariables")
     used_units: set[str] = set()
     outputs: list[int] = []
+    index_of: dict[str, int] = {}
     for index, sv in enumerate(variables.findall("ScalarVariable"), start=1):
         name = sv.get("name")
+        index_of[name] = index
         real = sv.find("Real")
         integer = sv.find("Integer")
         if integer is not None and name in ranges:
@@ -181,14 +203,21 @@ def _complete_model_description(xml: bytes, src: FmuSource) -> ET.Element:
     # FMI 2.0 order: CoSimulation, UnitDefinitions, TypeDefinitions, LogCategories, ...
     cs_index = list(root).index(root.find("CoSimulation"))
     root.insert(cs_index + 1, unit_defs)
+    # ... LogCategories, DefaultExperiment, VendorAnnotations, ModelVariables.
+    root.insert(list(root).index(variables), _default_experiment(spec))
 
     structure = root.find("ModelStructure")
     for child in list(structure):
         structure.remove(child)
     if outputs:
         outs = ET.SubElement(structure, "Outputs")
+        names = {i: n for n, i in index_of.items()}
         for i in outputs:
-            ET.SubElement(outs, "Unknown", index=str(i))
+            deps = [str(index_of[d]) for d in spec.dependencies(names[i])]
+            ET.SubElement(outs, "Unknown", index=str(i), dependencies=" ".join(deps),
+                          dependenciesKind=" ".join(["dependent"] * len(deps)))
+        # No dependencies listed: during initialization an output may depend on every
+        # input and every parameter (FMI 2.0's meaning of the attribute's absence).
         init = ET.SubElement(structure, "InitialUnknowns")
         for i in outputs:
             ET.SubElement(init, "Unknown", index=str(i))
@@ -223,7 +252,7 @@ def compile_shim(model_identifier: str, dest: Path) -> None:
         cc, "-shared", "-fPIC", "-O2", "-Wall", "-std=gnu11", f"-I{include}",
         f'-DSHIM_LIBPYTHON="{_libpython()}"', f'-DSHIM_PYTHONHOME="{sys.base_prefix}"',
         f'-DSHIM_INNER="{model_identifier}_pythonfmu.so"',
-        "-o", str(dest), str(SHIM_SOURCE), "-lpthread", "-ldl",
+        "-o", str(dest), str(SHIM_SOURCE), "-lpthread", "-ldl", "-lm",
     ]
     out = subprocess.run(cmd, capture_output=True, text=True)
     if out.returncode != 0:
@@ -292,6 +321,7 @@ def build_fmu(name: str, dest_dir: Path) -> Path:
         h.update(entries[k])
     root.set("guid", "{" + str(uuid.uuid5(_GUID_NAMESPACE, h.hexdigest())) + "}")
     entries["modelDescription.xml"] = _serialize(root)
+    entries[GUID_ENTRY] = (root.get("guid") + "\n").encode()  # the shim checks a host's GUID
     out = dest_dir / f"{name}.fmu"
     _write_deterministic(out, entries)
     return out

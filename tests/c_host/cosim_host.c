@@ -12,6 +12,7 @@
 #include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
+#include <string.h>
 
 #include "fmi2Functions.h"
 
@@ -53,9 +54,28 @@ static void *sym(void *lib, const char *name)
     return p;
 }
 
+/* The GUID of the extracted FMU in dir, from its model description (a host must pass it). */
+static void read_guid(const char *dir, char *guid, size_t n)
+{
+    char path[4096], xml[8192];
+    snprintf(path, sizeof path, "%s/modelDescription.xml", dir);
+    FILE *fh = fopen(path, "r");
+    size_t len = fh != NULL ? fread(xml, 1, sizeof xml - 1, fh) : 0;
+    if (fh != NULL)
+        fclose(fh);
+    xml[len] = '\0';
+    const char *start = strstr(xml, "guid=\"");
+    const char *end = start != NULL ? strchr(start + 6, '"') : NULL;
+    if (end == NULL || (size_t)(end - start - 6) >= n) {
+        fprintf(stderr, "no guid in %s\n", path);
+        exit(3);
+    }
+    snprintf(guid, n, "%.*s", (int)(end - start - 6), start + 6);
+}
+
 static void load(Fmu *f, const char *dir, const char *id, const char *instance)
 {
-    char path[4096], uri[4096];
+    char path[4096], uri[4096], guid[128];
     snprintf(path, sizeof path, "%s/binaries/linux64/%s.so", dir, id);
     f->lib = dlopen(path, RTLD_NOW | RTLD_LOCAL);
     if (f->lib == NULL) {
@@ -72,7 +92,8 @@ static void load(Fmu *f, const char *dir, const char *id, const char *instance)
     f->getReal = (fmi2GetRealTYPE *)sym(f->lib, "fmi2GetReal");
     f->doStep = (fmi2DoStepTYPE *)sym(f->lib, "fmi2DoStep");
     snprintf(uri, sizeof uri, "file://%s/resources", dir);
-    f->c = f->instantiate(instance, fmi2CoSimulation, "", uri, &callbacks, fmi2False, fmi2False);
+    read_guid(dir, guid, sizeof guid);
+    f->c = f->instantiate(instance, fmi2CoSimulation, guid, uri, &callbacks, fmi2False, fmi2False);
     if (f->c == NULL) {
         fprintf(stderr, "fmi2Instantiate %s failed\n", id);
         exit(4);

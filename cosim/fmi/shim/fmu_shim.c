@@ -22,7 +22,9 @@
  * Configuration is compiled in: SHIM_LIBPYTHON, SHIM_PYTHONHOME, SHIM_INNER.
  */
 #define _GNU_SOURCE
+#include <ctype.h>
 #include <dlfcn.h>
+#include <math.h>
 #include <pthread.h>
 #include <stdarg.h>
 #include <stdio.h>
@@ -32,14 +34,47 @@
 
 #include "fmi2Functions.h"
 
-typedef struct {
+typedef struct Wrap {
     fmi2Component inner;
     fmi2CallbackFunctions host;
     fmi2CallbackFunctions mine;
     int error_logged;
     int dead;
     int host_logging; /* the host's loggingOn: gates messages below fmi2Warning */
+    char name[256];   /* the instance name, for the shim's own messages */
+    int terminated;   /* fmi2Terminate succeeded: only getters, reset and free remain */
+    int have_time;    /* next_time is known (after fmi2SetupExperiment or a step) */
+    double next_time; /* the communication point the next fmi2DoStep must start at (s) */
+    struct Wrap *next_live;
 } Wrap;
+
+/* Every live instance: a freed or foreign pointer is refused, never dereferenced. */
+static Wrap *live;
+static pthread_mutex_t live_lock = PTHREAD_MUTEX_INITIALIZER;
+
+static int is_live(const void *c)
+{
+    pthread_mutex_lock(&live_lock);
+    Wrap *w = live;
+    while (w != NULL && (const void *)w != c)
+        w = w->next_live;
+    pthread_mutex_unlock(&live_lock);
+    return w != NULL;
+}
+
+/* Unlink c from the live list; 0 if it was not there. */
+static int unlink_live(const void *c)
+{
+    pthread_mutex_lock(&live_lock);
+    Wrap **p = &live;
+    while (*p != NULL && (const void *)*p != c)
+        p = &(*p)->next_live;
+    Wrap *w = *p;
+    if (w != NULL)
+        *p = w->next_live;
+    pthread_mutex_unlock(&live_lock);
+    return w != NULL;
+}
 
 /* pythonfmu's binary releases its interpreter state from a library destructor, which at
  * process exit runs after that state's static destructor has freed it: a use after free
@@ -150,6 +185,57 @@ static void release_inner(void)
     pthread_mutex_unlock(&load_lock);
 }
 
+/* The text as a format string, '%' doubled: correct for hosts that format the message and
+ * readable for hosts (ctypes callbacks) that cannot. */
+static void escape_percent(const char *text, char *out, size_t n)
+{
+    size_t j = 0;
+    for (size_t i = 0; text[i] != '\0' && j + 2 < n; i++) {
+        if (text[i] == '%')
+            out[j++] = '%';
+        out[j++] = text[i];
+    }
+    out[j] = '\0';
+}
+
+/* The GUID the build wrote to resources/guid.txt, or "" if it cannot be read (a resource
+ * location that is not a local file URI, or an FMU built without it). */
+static void read_guid(fmi2String resources, char *out, size_t n)
+{
+    out[0] = '\0';
+    if (resources == NULL || strncmp(resources, "file:", 5) != 0)
+        return;
+    const char *p = resources + 5;
+    if (strncmp(p, "//", 2) == 0) { /* file:///path or file://localhost/path */
+        p += 2;
+        if (strncmp(p, "localhost", 9) == 0)
+            p += 9;
+        if (*p != '/')
+            return;
+    }
+    char path[4096];
+    size_t j = 0;
+    for (; *p != '\0' && j + 16 < sizeof path; p++) {
+        if (p[0] == '%' && isxdigit((unsigned char)p[1]) && isxdigit((unsigned char)p[2])) {
+            char hex[3] = {p[1], p[2], '\0'};
+            path[j++] = (char)strtol(hex, NULL, 16);
+            p += 2;
+        } else {
+            path[j++] = *p;
+        }
+    }
+    while (j > 0 && path[j - 1] == '/')
+        j--;
+    snprintf(path + j, sizeof path - j, "/guid.txt");
+    FILE *f = fopen(path, "r");
+    if (f == NULL)
+        return;
+    if (fgets(out, (int)n, f) == NULL)
+        out[0] = '\0';
+    fclose(f);
+    out[strcspn(out, "\r\n")] = '\0';
+}
+
 static void wrap_logger(fmi2ComponentEnvironment env, fmi2String instance, fmi2Status status,
                         fmi2String category, fmi2String message, ...)
 {
@@ -163,22 +249,22 @@ static void wrap_logger(fmi2ComponentEnvironment env, fmi2String instance, fmi2S
         w->error_logged = 1;
     if (w->host.logger == NULL || !(w->host_logging || status >= fmi2Warning))
         return;
-    /* Forward the formatted text as the format itself, '%' doubled: correct for hosts that
-     * format the message and readable for hosts (ctypes callbacks) that cannot. */
-    size_t j = 0;
-    for (size_t i = 0; text[i] != '\0' && j + 2 < sizeof escaped; i++) {
-        if (text[i] == '%')
-            escaped[j++] = '%';
-        escaped[j++] = text[i];
-    }
-    escaped[j] = '\0';
+    escape_percent(text, escaped, sizeof escaped);
     w->host.logger(w->host.componentEnvironment, instance, status, category, escaped);
 }
 
-static void say(Wrap *w, fmi2Status status, const char *text)
+/* The shim's own message, printf-formatted here. */
+static void say(Wrap *w, fmi2Status status, const char *format, ...)
 {
-    if (w->host.logger != NULL) /* text has no '%' */
-        w->host.logger(w->host.componentEnvironment, "", status, "logStatusError", text);
+    char text[1024], escaped[2048];
+    va_list args;
+    va_start(args, format);
+    vsnprintf(text, sizeof text, format, args);
+    va_end(args);
+    escape_percent(text, escaped, sizeof escaped);
+    if (w->host.logger != NULL)
+        w->host.logger(w->host.componentEnvironment, w->name, status,
+                       status >= fmi2Error ? "logStatusError" : "logStatusWarning", escaped);
 }
 
 /* The status a call returns: fmi2Error if the slave logged an error during it. */
@@ -193,7 +279,7 @@ static fmi2Status settle(Wrap *w, fmi2Status s)
 
 #define GUARD(c)                                                                           \
     Wrap *w = (Wrap *)(c);                                                                 \
-    if (w == NULL)                                                                         \
+    if (w == NULL || !is_live(w))                                                          \
         return fmi2Error;                                                                  \
     if (w->dead) {                                                                         \
         say(w, fmi2Error, "call refused: the instance failed fatally before");            \
@@ -208,8 +294,35 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid,
                               fmi2String resources, const fmi2CallbackFunctions *functions,
                               fmi2Boolean visible, fmi2Boolean loggingOn)
 {
-    if (functions == NULL || functions->allocateMemory == NULL || functions->freeMemory == NULL)
+    if (functions == NULL)
         return NULL;
+    char expected[128];
+    read_guid(resources, expected, sizeof expected);
+    if (expected[0] != '\0' && (guid == NULL || strcmp(guid, expected) != 0)) {
+        char text[512], escaped[1024];
+        snprintf(text, sizeof text, "fmi2Instantiate: GUID %s is not this FMU's, %s",
+                 guid != NULL ? guid : "(null)", expected);
+        escape_percent(text, escaped, sizeof escaped);
+        if (functions->logger != NULL)
+            functions->logger(functions->componentEnvironment, name, fmi2Error, "logStatusError",
+                              escaped);
+        return NULL;
+    }
+    if (type != fmi2CoSimulation) {
+        if (functions->logger != NULL)
+            functions->logger(functions->componentEnvironment, name, fmi2Error, "logStatusError",
+                              "fmi2Instantiate: this FMU supports co-simulation only "
+                              "(fmi2CoSimulation), not model exchange");
+        return NULL;
+    }
+    /* pythonfmu's binary allocates its instance through them (cppfmu's Memory). */
+    if (functions->allocateMemory == NULL || functions->freeMemory == NULL) {
+        if (functions->logger != NULL)
+            functions->logger(functions->componentEnvironment, name, fmi2Error, "logStatusError",
+                              "fmi2Instantiate: this FMU needs the host's allocateMemory and "
+                              "freeMemory (canNotUseMemoryManagementFunctions is false)");
+        return NULL;
+    }
     pthread_mutex_lock(&load_lock);
     if (inner_lib == NULL)
         load_inner();
@@ -228,6 +341,7 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid,
         return NULL;
     }
     w->host = *functions;
+    snprintf(w->name, sizeof w->name, "%s", name != NULL ? name : "");
     w->mine = *functions;
     w->mine.logger = wrap_logger;
     w->mine.componentEnvironment = w;
@@ -238,13 +352,17 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid,
         release_inner();
         return NULL;
     }
+    pthread_mutex_lock(&live_lock);
+    w->next_live = live;
+    live = w;
+    pthread_mutex_unlock(&live_lock);
     return w;
 }
 
 void fmi2FreeInstance(fmi2Component c)
 {
     Wrap *w = (Wrap *)c;
-    if (w == NULL)
+    if (w == NULL || !unlink_live(w)) /* freed already, or not ours: nothing to touch */
         return;
     p_fmi2FreeInstance(w->inner);
     free(w);
@@ -260,19 +378,70 @@ void fmi2FreeInstance(fmi2Component c)
         return settle(w, p_##name args);                                                   \
     }
 
+/* After fmi2Terminate the FMI 2.0 state machine allows the getters (the final values),
+ * fmi2SetDebugLogging, the status queries, fmi2Reset and fmi2FreeInstance only;
+ * pythonfmu's binary answered fmi2OK to the rest and went on. */
+#define NOT_TERMINATED(name)                                                               \
+    if (w->terminated) {                                                                   \
+        say(w, fmi2Error, "%s refused: the instance is terminated (fmi2Reset or "          \
+                          "fmi2FreeInstance, or read its values)", name);                  \
+        return fmi2Error;                                                                  \
+    }
+
+/* FORWARD for a call that is out of order once terminated. */
+#define FORWARD_LIVE(name, params, args)                                                   \
+    fmi2Status name params                                                                 \
+    {                                                                                      \
+        GUARD(c)                                                                           \
+        NOT_TERMINATED(#name)                                                              \
+        if (p_##name == NULL)                                                              \
+            return fmi2Error;                                                              \
+        return settle(w, p_##name args);                                                   \
+    }
+
 fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t n, const fmi2String cats[])
 {
     GUARD(c)
     w->host_logging = on;
     return settle(w, p_fmi2SetDebugLogging(w->inner, fmi2True, n, cats));
 }
-FORWARD(fmi2SetupExperiment, (fmi2Component c, fmi2Boolean tolDef, fmi2Real tol, fmi2Real start,
-                              fmi2Boolean stopDef, fmi2Real stop),
-        (w->inner, tolDef, tol, start, stopDef, stop))
-FORWARD(fmi2EnterInitializationMode, (fmi2Component c), (w->inner))
-FORWARD(fmi2ExitInitializationMode, (fmi2Component c), (w->inner))
-FORWARD(fmi2Terminate, (fmi2Component c), (w->inner))
-FORWARD(fmi2Reset, (fmi2Component c), (w->inner))
+fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean tolDef, fmi2Real tol, fmi2Real start,
+                               fmi2Boolean stopDef, fmi2Real stop)
+{
+    GUARD(c)
+    NOT_TERMINATED("fmi2SetupExperiment")
+    if (!isfinite(start)) {
+        say(w, fmi2Error, "fmi2SetupExperiment refused: startTime %g s is not finite", start);
+        return fmi2Error;
+    }
+    fmi2Status s = settle(w, p_fmi2SetupExperiment(w->inner, tolDef, tol, start, stopDef, stop));
+    if (s <= fmi2Warning) {
+        w->have_time = 1;
+        w->next_time = start;
+    }
+    return s;
+}
+FORWARD_LIVE(fmi2EnterInitializationMode, (fmi2Component c), (w->inner))
+FORWARD_LIVE(fmi2ExitInitializationMode, (fmi2Component c), (w->inner))
+
+fmi2Status fmi2Terminate(fmi2Component c)
+{
+    GUARD(c)
+    NOT_TERMINATED("fmi2Terminate")
+    fmi2Status s = settle(w, p_fmi2Terminate(w->inner));
+    if (s <= fmi2Warning)
+        w->terminated = 1;
+    return s;
+}
+
+fmi2Status fmi2Reset(fmi2Component c)
+{
+    GUARD(c)
+    fmi2Status s = settle(w, p_fmi2Reset(w->inner));
+    if (s <= fmi2Warning)
+        w->terminated = w->have_time = 0;
+    return s;
+}
 FORWARD(fmi2GetReal, (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Real v[]),
         (w->inner, vr, n, v))
 FORWARD(fmi2GetInteger, (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Integer v[]),
@@ -281,25 +450,33 @@ FORWARD(fmi2GetBoolean, (fmi2Component c, const fmi2ValueReference vr[], size_t 
         (w->inner, vr, n, v))
 FORWARD(fmi2GetString, (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2String v[]),
         (w->inner, vr, n, v))
-FORWARD(fmi2SetReal, (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Real v[]),
+FORWARD_LIVE(fmi2SetReal, (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Real v[]),
         (w->inner, vr, n, v))
-FORWARD(fmi2SetInteger,
+FORWARD_LIVE(fmi2SetInteger,
         (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Integer v[]),
         (w->inner, vr, n, v))
-FORWARD(fmi2SetBoolean,
+FORWARD_LIVE(fmi2SetBoolean,
         (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Boolean v[]),
         (w->inner, vr, n, v))
-FORWARD(fmi2SetString, (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2String v[]),
+FORWARD_LIVE(fmi2SetString, (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2String v[]),
         (w->inner, vr, n, v))
-FORWARD(fmi2GetFMUstate, (fmi2Component c, fmi2FMUstate *s), (w->inner, s))
-FORWARD(fmi2SetFMUstate, (fmi2Component c, fmi2FMUstate s), (w->inner, s))
-FORWARD(fmi2FreeFMUstate, (fmi2Component c, fmi2FMUstate *s), (w->inner, s))
-FORWARD(fmi2SerializedFMUstateSize, (fmi2Component c, fmi2FMUstate s, size_t *size),
-        (w->inner, s, size))
-FORWARD(fmi2SerializeFMUstate, (fmi2Component c, fmi2FMUstate s, fmi2Byte b[], size_t size),
-        (w->inner, s, b, size))
-FORWARD(fmi2DeSerializeFMUstate, (fmi2Component c, const fmi2Byte b[], size_t size, fmi2FMUstate *s),
-        (w->inner, b, size, s))
+/* pythonfmu's binary answers fmi2OK to the FMU-state calls and restores nothing (and
+ * fails fatally on serialization): refused here, as the model description declares. */
+#define REFUSE(name, params)                                                               \
+    fmi2Status name params                                                                 \
+    {                                                                                      \
+        GUARD(c)                                                                           \
+        say(w, fmi2Error, #name " is not supported: canGetAndSetFMUstate and "             \
+                          "canSerializeFMUstate are false");                               \
+        return fmi2Error;                                                                  \
+    }
+REFUSE(fmi2GetFMUstate, (fmi2Component c, fmi2FMUstate *s))
+REFUSE(fmi2SetFMUstate, (fmi2Component c, fmi2FMUstate s))
+REFUSE(fmi2FreeFMUstate, (fmi2Component c, fmi2FMUstate *s))
+REFUSE(fmi2SerializedFMUstateSize, (fmi2Component c, fmi2FMUstate s, size_t *size))
+REFUSE(fmi2SerializeFMUstate, (fmi2Component c, fmi2FMUstate s, fmi2Byte b[], size_t size))
+REFUSE(fmi2DeSerializeFMUstate,
+       (fmi2Component c, const fmi2Byte b[], size_t size, fmi2FMUstate *s))
 FORWARD(fmi2GetDirectionalDerivative,
         (fmi2Component c, const fmi2ValueReference u[], size_t nu, const fmi2ValueReference z[],
          size_t nz, const fmi2Real dv[], fmi2Real dz[]),
@@ -311,7 +488,29 @@ FORWARD(fmi2SetRealInputDerivatives,
 FORWARD(fmi2GetRealOutputDerivatives,
         (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Integer o[], fmi2Real v[]),
         (w->inner, vr, n, o, v))
-FORWARD(fmi2DoStep, (fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean noSet), (w->inner, t, h, noSet))
+fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean noSet)
+{
+    GUARD(c)
+    NOT_TERMINATED("fmi2DoStep")
+    /* The step must start where the last one ended (where the experiment starts), within
+     * a relative 1e-9: a master that sums its steps stays far inside that. */
+    if (!isfinite(t) || (w->have_time && fabs(t - w->next_time) >
+                                             1e-9 * fmax(fabs(w->next_time), fabs(h)))) {
+        if (!isfinite(t))
+            say(w, fmi2Error, "fmi2DoStep refused: currentCommunicationPoint %g s is not "
+                              "finite", t);
+        else
+            say(w, fmi2Error, "fmi2DoStep refused: currentCommunicationPoint %.17g s is not "
+                              "where the last step ended, %.17g s", t, w->next_time);
+        return fmi2Error;
+    }
+    fmi2Status s = settle(w, p_fmi2DoStep(w->inner, t, h, noSet));
+    if (s <= fmi2Warning) {
+        w->have_time = 1;
+        w->next_time = t + h;
+    }
+    return s;
+}
 FORWARD(fmi2CancelStep, (fmi2Component c), (w->inner))
 FORWARD(fmi2GetStatus, (fmi2Component c, const fmi2StatusKind k, fmi2Status *v), (w->inner, k, v))
 FORWARD(fmi2GetRealStatus, (fmi2Component c, const fmi2StatusKind k, fmi2Real *v), (w->inner, k, v))

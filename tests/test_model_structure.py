@@ -1,0 +1,200 @@
+"""What the model descriptions say about the FMUs' structure (output dependencies,
+default experiment, version), checked against the declarations and against the FMUs
+themselves: every input of a running instance perturbed, every output read back."""
+
+from __future__ import annotations
+
+import importlib
+import shutil
+import tomllib
+from pathlib import Path
+
+import pytest
+from fmpy import read_model_description
+from fmpy_driver import open_slave
+
+from cosim.config import RunConfig
+from cosim.fmi.build import DEFAULT_EXPERIMENT, SOURCES
+from paramspec import specs
+
+FMUS = ["Regulator", "PidRegulator", "InverseDynamics", "RovPlant", "Task"]
+ROOT = Path(__file__).resolve().parent.parent
+
+#: An unsaturated operating point for each FMU's inputs (SI units), reached after a few
+#: steps: near a 10 m task (the LFM law saturates 0.04 m off it), or a middling thrust.
+OPERATING_POINT = {
+    "Regulator": {"y_g": -10.0, "y": -9.99},
+    "PidRegulator": {"y_g": -10.0, "y": -9.99},
+    "InverseDynamics": {"y_g": -10.0, "y": -9.9, "v": 0.05, "y_g_dot": 0.0, "y_g_ddot": 0.0},
+    "RovPlant": {"u": 0.3},
+    "Task": {},
+}
+#: Declared dependent, yet unchanged by these probes, and why.
+CONDITIONAL = {
+    # Only exit prediction (off by default) re-initialises the integrators from the inputs,
+    # at the sample a saturated transient leaves saturation.
+    ("Regulator", "e_i"), ("Regulator", "chi_i"),
+}
+
+
+def _slave_spec(name: str):
+    return importlib.import_module(SOURCES[name].module).SLAVE
+
+
+@pytest.mark.parametrize("name", FMUS)
+def test_the_model_description_states_the_declared_structure(fmu_dir, name):
+    spec = _slave_spec(name)
+    md = read_model_description(str(fmu_dir / f"{name}.fmu"))
+    got = {u.variable.name: (tuple(d.name for d in u.dependencies), u.dependenciesKind)
+           for u in md.outputs}
+    assert got == {s.name: (spec.dependencies(s.name), ["dependent"] * len(spec.dependencies(s.name)))
+                   for s in spec.signals if s.causality == "output"}
+    with open(ROOT / "pyproject.toml", "rb") as fh:
+        assert md.version == tomllib.load(fh)["project"]["version"]
+    de = md.defaultExperiment
+    step = (specs(spec.parameters)["T_delta"][1]
+            if spec.parameters is not None and "T_delta" in specs(spec.parameters) else 0.001)
+    assert (float(de.startTime), float(de.stopTime), float(de.stepSize)) == (0.0, 100.0, step)
+    if "T_delta" in (md.description or ""):
+        assert "whole multiple of the parameter T_delta" in md.description
+
+
+def test_the_default_experiment_is_the_masters_default_run():
+    cfg = RunConfig()
+    assert DEFAULT_EXPERIMENT == {"startTime": cfg.t0, "stopTime": cfg.t0 + cfg.duration,
+                                  "stepSize": cfg.dt}
+
+
+def _outputs(slave, md) -> dict[str, float | bool]:
+    out = {}
+    for v in md.modelVariables:
+        if v.causality == "output":
+            get = slave.getBoolean if v.type == "Boolean" else slave.getReal
+            out[v.name] = get([v.valueReference])[0]
+    return out
+
+
+@pytest.mark.parametrize("name", FMUS)
+def test_outputs_change_with_exactly_the_inputs_they_are_declared_to_depend_on(fmu_dir, name):
+    """Each input moved a little (1e-3) and a lot (+-5, enough to saturate a regulator and
+    flip its flag), then set back: the outputs that change are those declared dependent
+    on it, and setting it back restores them (they are recomputed on set)."""
+    spec = _slave_spec(name)
+    path = fmu_dir / f"{name}.fmu"
+    md = read_model_description(str(path))
+    point = OPERATING_POINT[name]
+    seen: dict[str, set[str]] = {s.name: set() for s in spec.signals if s.causality == "output"}
+    with open_slave(path) as (slave, vr):
+        if point:
+            slave.setReal([vr[k] for k in point], list(point.values()))
+        for k in range(10):
+            slave.doStep(currentCommunicationPoint=k * 0.001, communicationStepSize=0.001)
+        before = _outputs(slave, md)
+        for inp, value in point.items():
+            for delta in (1e-3, 5.0, -5.0) if inp != "u" else (1e-3, 0.5, -0.5):
+                slave.setReal([vr[inp]], [value + delta])
+                moved = _outputs(slave, md)
+                seen_now = {o for o in moved if moved[o] != before[o]}
+                for o in seen_now:
+                    seen[o].add(inp)
+                slave.setReal([vr[inp]], [value])
+                assert _outputs(slave, md) == before, (inp, delta)
+    for out, inputs in seen.items():
+        declared = set(spec.dependencies(out))
+        assert inputs <= declared, f"{name}.{out} changes with {inputs - declared}, undeclared"
+        if (name, out) not in CONDITIONAL:
+            assert inputs == declared, f"{name}.{out} declared on {declared}, moved by {inputs}"
+
+
+@pytest.mark.parametrize("case", ["no memory callbacks", "model exchange", "wrong GUID"])
+def test_an_instantiation_the_fmu_cannot_serve_is_null_with_a_message(regulator_fmu, case):
+    """canNotUseMemoryManagementFunctions is false (pythonfmu's binary allocates its
+    instance through the host's allocateMemory), there is no ModelExchange element, and
+    the GUID names one build: asked for another, fmi2Instantiate returns NULL and says
+    why (it returned NULL silently, or served model exchange as if it were
+    co-simulation, or any GUID)."""
+    from ctypes import byref
+
+    from fmpy import extract
+    from fmpy.fmi2 import (
+        FMU2Slave,
+        defaultCallbacks,
+        fmi2CallbackAllocateMemoryTYPE,
+        fmi2CallbackFreeMemoryTYPE,
+        fmi2CallbackFunctions,
+        fmi2CallbackLoggerTYPE,
+        fmi2CoSimulation,
+        fmi2False,
+        fmi2ModelExchange,
+    )
+
+    md = read_model_description(str(regulator_fmu))
+    assert md.coSimulation.canNotUseMemoryManagementFunctions is False
+    assert md.modelExchange is None
+    folder = extract(str(regulator_fmu))
+    messages = []
+
+    @fmi2CallbackLoggerTYPE
+    def logger(env, name, status, category, message):
+        messages.append((name, status, category, message))
+
+    no_memory = case == "no memory callbacks"
+    callbacks = fmi2CallbackFunctions(
+        logger=logger,
+        allocateMemory=(fmi2CallbackAllocateMemoryTYPE() if no_memory
+                        else defaultCallbacks.allocateMemory),
+        freeMemory=fmi2CallbackFreeMemoryTYPE() if no_memory else defaultCallbacks.freeMemory,
+        stepFinished=defaultCallbacks.stepFinished, componentEnvironment=None)
+    guid = "{00000000-0000-0000-0000-000000000000}" if case == "wrong GUID" else md.guid
+    expected = {
+        "no memory callbacks": "fmi2Instantiate: this FMU needs the host's allocateMemory and "
+                               "freeMemory (canNotUseMemoryManagementFunctions is false)",
+        "model exchange": "fmi2Instantiate: this FMU supports co-simulation only "
+                          "(fmi2CoSimulation), not model exchange",
+        "wrong GUID": f"fmi2Instantiate: GUID {guid} is not this FMU's, {md.guid}",
+    }[case].encode()
+    try:
+        slave = FMU2Slave(guid=md.guid, unzipDirectory=folder,
+                          modelIdentifier=md.coSimulation.modelIdentifier, instanceName="probe")
+        component = slave.fmi2Instantiate(
+            b"probe", fmi2ModelExchange if case == "model exchange" else fmi2CoSimulation,
+            guid.encode(),
+            Path(folder, "resources").as_uri().encode(), byref(callbacks), fmi2False, fmi2False)
+        assert not component
+        assert messages == [(b"probe", 3, b"logStatusError", expected)]
+        slave.freeLibrary()
+    finally:
+        shutil.rmtree(folder, ignore_errors=True)
+
+
+@pytest.mark.parametrize("name", FMUS)
+def test_fmu_state_calls_are_refused_not_answered_ok(fmu_dir, name):
+    """canGetAndSetFMUstate is false: pythonfmu's binary answered fmi2OK to
+    fmi2GetFMUstate and fmi2SetFMUstate and restored nothing. Each FMU-state call is an
+    fmi2Error with a message naming it and the instance, and the instance steps on."""
+    from ctypes import byref, c_size_t, c_void_p, create_string_buffer
+
+    md = read_model_description(str(fmu_dir / f"{name}.fmu"))
+    assert md.coSimulation.canGetAndSetFMUstate is False
+    assert md.coSimulation.canSerializeFMUstate is False
+    messages: list = []
+    with open_slave(fmu_dir / f"{name}.fmu", name="probe", messages=messages) as (slave, _):
+        dll, c, state, size = slave.dll, slave.component, c_void_p(), c_size_t()
+        buf = create_string_buffer(16)
+        calls = {
+            "fmi2GetFMUstate": lambda: dll.fmi2GetFMUstate(c, byref(state)),
+            "fmi2SetFMUstate": lambda: dll.fmi2SetFMUstate(c, state),
+            "fmi2FreeFMUstate": lambda: dll.fmi2FreeFMUstate(c, byref(state)),
+            "fmi2SerializedFMUstateSize": lambda: dll.fmi2SerializedFMUstateSize(
+                c, state, byref(size)),
+            "fmi2SerializeFMUstate": lambda: dll.fmi2SerializeFMUstate(c, state, buf, 16),
+            "fmi2DeSerializeFMUstate": lambda: dll.fmi2DeSerializeFMUstate(
+                c, buf, 16, byref(state)),
+        }
+        for fn, call in calls.items():
+            del messages[:]
+            assert call() == 3, fn  # fmi2Error
+            assert messages == [("probe", 3, "logStatusError",
+                                 f"{fn} is not supported: canGetAndSetFMUstate and "
+                                 "canSerializeFMUstate are false")]
+        slave.doStep(currentCommunicationPoint=0.0, communicationStepSize=0.001)
