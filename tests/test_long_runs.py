@@ -50,7 +50,7 @@ def test_an_hour_at_1_ms_with_bounded_memory(tmp_path, regulator_fmu, plant_fmu)
         capture_output=True, text=True, timeout=1200)
     assert out.returncode == 0, out.stderr
     peak_mb = int(out.stdout.split()[-1]) / 1024
-    assert peak_mb < 300.0
+    assert peak_mb < 150.0  # issue 15's bound for an hour at 1 ms (measured 52 MB recording every step)
     rows = np.loadtxt(tmp_path / "Regulator" / "harmonic.csv", delimiter=",", skiprows=1)
     assert len(rows) == 3601
     assert np.array_equal(rows[:, 0], np.arange(3601) * 1.0)  # no drift of the time grid
