@@ -203,8 +203,12 @@ def fast_access(cls: type) -> type:
 def check_step(step_size: float, T_delta: float) -> int | str:
     """Number of internal periods in a communication step, or an error message.
 
-    The step must be a whole multiple of ``T_delta`` within 1e-9 relative.
+    The step must be a whole multiple of ``T_delta`` within 1e-9 relative. A vanishing
+    step (``|H| <= 1e-9 T_delta``, e.g. the rounding left at the end of a master's summed
+    clock, 1e-13 s in OMSimulator) is zero periods: a no-op.
     """
+    if math.isfinite(step_size) and abs(step_size) <= 1e-9 * T_delta:
+        return 0
     if not (math.isfinite(step_size) and step_size > 0.0):
         return f"communication step size {step_size!r} s is invalid: valid is (0, inf)"
     n = round(step_size / T_delta)
@@ -297,7 +301,8 @@ def regulator_adapter(law_cls: type, spec: SlaveSpec):
             setattr(cls, name, fn)
         # The one constraint canHandleVariableCommunicationStepSize does not express.
         cls.description = (f"{cls.description}. Each doStep must be a whole multiple of the "
-                           "parameter T_delta (within 1e-9 relative)")
+                           "parameter T_delta (within 1e-9 relative; a step of at most "
+                           "1e-9 T_delta does nothing)")
         abc.update_abstractmethods(cls)  # do_step was abstract when the class was made
         return fast_access(cls)
     return decorate

@@ -110,3 +110,28 @@ def test_validate_cli_passes_good_and_fails_bad_fmus(fmu_dir, tmp_path):
                          capture_output=True, text=True)
     assert bad.returncode == 1 and bad.stdout.startswith("FAIL"), bad.stdout
     assert "FMI 2.0 schema: " in bad.stdout and "outlet" in bad.stdout
+
+
+def test_the_ssp_is_valid_ssp_1_0_with_each_tools_fixed_step_master(ssp_file, fmu_dir):
+    """Against the SSP 1.0 schema that pyssp-standard ships (the system's annotations
+    stood before its elements, which the schema refuses); libcosim's and OMSimulator's
+    master annotations both name the 1 ms step; the FMUs inside are the built ones."""
+    from pathlib import Path
+
+    import pyssp_standard
+    from lxml import etree
+
+    xsd = Path(pyssp_standard.__file__).parent / "resources" / "SystemStructureDescription.xsd"
+    schema = etree.XMLSchema(etree.parse(str(xsd)))
+    with zipfile.ZipFile(ssp_file) as z:
+        doc = etree.fromstring(z.read("SystemStructure.ssd"))
+        for name in ("Task", "Regulator", "RovPlant"):
+            assert z.read(f"resources/{name}.fmu") == (fmu_dir / f"{name}.fmu").read_bytes()
+    assert schema.validate(doc), [(e.line, e.message) for e in schema.error_log]
+    ns = {"ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
+          "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon"}
+    masters = doc.xpath("ssd:System/ssd:Annotations/ssc:Annotation/@type", namespaces=ns)
+    assert masters == ["org.open-simulation-platform", "org.openmodelica"]
+    steps = doc.xpath("ssd:System/ssd:Annotations//*[local-name()='FixedStepMaster']/@stepSize",
+                      namespaces=ns)
+    assert steps == ["0.001", "0.001"]

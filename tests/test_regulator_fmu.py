@@ -101,6 +101,21 @@ def test_step_not_a_multiple_of_T_delta_is_refused(regulator_fmu):
             s.doStep(0.0, 0.0015)
 
 
+@pytest.mark.parametrize("tiny", [1e-13, -1e-13, 1e-12])
+def test_a_vanishing_step_does_nothing(regulator_fmu, tiny):
+    """OMSimulator's summed clock ends a 1 ms run with a 1e-13 s step: at most 1e-9 T_delta
+    is a no-op that returns OK (it was refused as not a multiple of T_delta)."""
+    with open_slave(regulator_fmu) as (s, vr):
+        s.setReal([vr["y_g"], vr["y"]], [-10.0, -9.99])
+        s.doStep(0.0, 0.001)
+        names = ["u", "u_hat", "e_i", "chi_i"]
+        before = s.getReal([vr[n] for n in names])
+        s.doStep(0.001, tiny)
+        assert s.getReal([vr[n] for n in names]) == before
+        s.doStep(0.001 + tiny, 0.001)  # and the next step starts where that one ended
+        assert s.getReal([vr["e_i"]]) != before[2:3]
+
+
 def test_two_instances_are_independent_and_reinstantiation_works(regulator_fmu):
     with open_slave(regulator_fmu, "a") as (a, vr), \
             open_slave(regulator_fmu, "b", {"k": 50.0}) as (b, _):

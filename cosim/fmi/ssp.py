@@ -21,7 +21,8 @@ SSD = "http://ssp-standard.org/SSP1/SystemStructureDescription"
 SSC = "http://ssp-standard.org/SSP1/SystemStructureCommon"
 SSV = "http://ssp-standard.org/SSP1/SystemStructureParameterValues"
 OSP = "http://opensimulationplatform.com/SSP/OSPAnnotations"
-for prefix, uri in (("ssd", SSD), ("ssc", SSC), ("ssv", SSV), ("osp", OSP)):
+OMS = "https://raw.githubusercontent.com/OpenModelica/OMSimulator/master/schema/oms.xsd"
+for prefix, uri in (("ssd", SSD), ("ssc", SSC), ("ssv", SSV), ("osp", OSP), ("oms", OMS)):
     ET.register_namespace(prefix, uri)
 
 STEP_SIZE = 0.001
@@ -56,11 +57,6 @@ def system_structure() -> bytes:
                       version="1.0")
     system = ET.SubElement(root, _q(SSD, "System"), name="RovDepthControl",
                            description="LFM depth regulator on the tethered ROV, paper section 5")
-    notes = ET.SubElement(ET.SubElement(system, _q(SSD, "Annotations")), _q(SSC, "Annotation"),
-                          type="org.open-simulation-platform")
-    ET.SubElement(ET.SubElement(notes, _q(OSP, "SimulationInformation")),
-                  _q(OSP, "FixedStepMaster"), description="FixedStepAlgorithm",
-                  stepSize=repr(STEP_SIZE))
     elements = ET.SubElement(system, _q(SSD, "Elements"))
     for name, (fmu, connectors) in COMPONENTS.items():
         comp = ET.SubElement(elements, _q(SSD, "Component"), name=name,
@@ -82,6 +78,18 @@ def system_structure() -> bytes:
     for a, ac, b, bc in CONNECTIONS:
         ET.SubElement(connections, _q(SSD, "Connection"), startElement=a, startConnector=ac,
                       endElement=b, endConnector=bc)
+    # The fixed-step master for each tool that needs one named: libcosim (OSP) and
+    # OMSimulator (whose command line refuses a system without it). SSP 1.0 puts a
+    # system's annotations after its connections.
+    notes = ET.SubElement(system, _q(SSD, "Annotations"))
+    osp = ET.SubElement(notes, _q(SSC, "Annotation"), type="org.open-simulation-platform")
+    ET.SubElement(ET.SubElement(osp, _q(OSP, "SimulationInformation")),
+                  _q(OSP, "FixedStepMaster"), description="FixedStepAlgorithm",
+                  stepSize=repr(STEP_SIZE))
+    oms = ET.SubElement(notes, _q(SSC, "Annotation"), type="org.openmodelica")
+    ET.SubElement(ET.SubElement(ET.SubElement(oms, _q(OMS, "Annotations")),
+                                _q(OMS, "SimulationInformation")),
+                  _q(OMS, "FixedStepMaster"), description="oms-ma", stepSize=repr(STEP_SIZE))
     exp = ET.SubElement(root, _q(SSD, "DefaultExperiment"), startTime="0.0",
                         stopTime=repr(STOP_TIME))
     ET.SubElement(ET.SubElement(ET.SubElement(exp, _q(SSD, "Annotations")), _q(SSC, "Annotation"),
