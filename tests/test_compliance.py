@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import subprocess
 import sys
 import zipfile
@@ -9,7 +10,7 @@ import zipfile
 import pytest
 from fmpy import read_model_description
 
-from cosim.fmi.build import SOURCE_HASH_ENTRY, SOURCES, build_fmu, fmu_is_current
+from cosim.fmi.build import ROOT, SOURCE_HASH_ENTRY, SOURCES, build_fmu, fmu_is_current
 from cosim.fmi.validate import validate_fmu_file
 
 FMUS = ["Regulator", "PidRegulator", "InverseDynamics", "RovPlant", "Task"]
@@ -58,6 +59,25 @@ def test_each_fmu_bundles_only_its_own_packages(fmu_dir, name):
                     if n.startswith("resources/") and n.count("/") >= 2}
     assert packages == BUNDLES[name] | {"pythonfmu"}
     assert "cosim" not in packages  # the master, the CLI, fmpy's side: never in an FMU
+
+
+@pytest.mark.parametrize("name", FMUS)
+def test_each_fmu_ships_only_the_modules_it_runs(fmu_dir, name):
+    """pythonfmu's builder, CSV builder, deploy and command line, and our modules the
+    slave never imports (the other regulators' adapters, say), stay out."""
+    with zipfile.ZipFile(fmu_dir / f"{name}.fmu") as z:
+        modules = {n for n in z.namelist() if n.endswith(".py")}
+    assert {n for n in modules if n.startswith("resources/pythonfmu/")} == {
+        f"resources/pythonfmu/{m}.py" for m in ("__init__", "_version", "default_experiment",
+                                                "enums", "fmi2slave", "logmsg", "variables")}
+    script = SOURCES[name].script
+    assert f"resources/{script.name}" in modules
+    ours = {n.split("/", 1)[1] for n in modules
+            if n.split("/")[1] in BUNDLES[name] and n.count("/") >= 2}
+    for other in SOURCES.values():  # no slave script in a package: the top-level one runs
+        assert other.script.relative_to(ROOT).as_posix() not in ours
+    if name == "Regulator":
+        assert "regulator/inverse.py" not in ours and "regulator/pid.py" not in ours
 
 
 @pytest.mark.parametrize("name", FMUS)
@@ -135,3 +155,20 @@ def test_the_ssp_is_valid_ssp_1_0_with_each_tools_fixed_step_master(ssp_file, fm
     steps = doc.xpath("ssd:System/ssd:Annotations//*[local-name()='FixedStepMaster']/@stepSize",
                       namespaces=ns)
     assert steps == ["0.001", "0.001"]
+
+
+def _glibc_needed(binary: bytes, tmp_path) -> tuple[int, ...]:
+    path = tmp_path / "binary.so"
+    path.write_bytes(binary)
+    dump = subprocess.run(["objdump", "-T", str(path)], capture_output=True, text=True,
+                          check=True).stdout
+    return max(tuple(int(x) for x in v.split(".")) for v in re.findall(r"GLIBC_([0-9.]+)", dump))
+
+
+def test_the_shim_needs_no_newer_glibc_than_pythonfmus_binary(fmu_dir, tmp_path):
+    """Linked on glibc 2.36, dlopen and pthread_once bound GLIBC_2.34 where pythonfmu's
+    binary needs 2.32: the FMUs would not load on a machine pythonfmu supports."""
+    with zipfile.ZipFile(fmu_dir / "Regulator.fmu") as z:
+        shim = _glibc_needed(z.read("binaries/linux64/Regulator.so"), tmp_path)
+        inner = _glibc_needed(z.read("binaries/linux64/Regulator_pythonfmu.so"), tmp_path)
+    assert shim <= inner, (shim, inner)

@@ -13,6 +13,7 @@ from __future__ import annotations
 import hashlib
 import importlib
 import io
+import os
 import shutil
 import site
 import subprocess
@@ -259,6 +260,52 @@ def compile_shim(model_identifier: str, dest: Path) -> None:
         raise BuildError(f"compiling the FMU shim failed:\n{out.stderr}")
 
 
+#: pythonfmu as an FMU runs it: the slave side, without the builder, its CSV variant, the
+#: deploy and command-line code that pythonfmu's ``__init__`` pulls in.
+PYTHONFMU_INIT = b'''"""pythonfmu's slave side as rov-lfm-cosim bundles it (the builder stays behind)."""
+from ._version import __version__
+from .default_experiment import DefaultExperiment
+from .enums import Fmi2Causality, Fmi2Initial, Fmi2Variability
+from .fmi2slave import Fmi2Slave
+from .variables import Boolean, Integer, Real, String
+'''
+PYTHONFMU_RUNTIME = ("__init__", "_version", "default_experiment", "enums", "fmi2slave",
+                     "logmsg", "variables")
+
+
+def _runtime_files(src: FmuSource) -> set[Path]:
+    """Our source files the slave imports, found by importing it in a fresh interpreter
+    the way pythonfmu's binary does (its script as a top-level module). Our packages
+    import nothing lazily but scipy (plant/tether.py's shooting)."""
+    code = ("import importlib, sys; importlib.import_module(sys.argv[1]); "
+            "print('\\n'.join(getattr(m, '__file__', None) or '' for m in list(sys.modules.values())))")
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    env["PYTHONPATH"] = os.pathsep.join([str(src.script.parent), str(ROOT)])
+    out = subprocess.run([sys.executable, "-c", code, src.script.stem], capture_output=True,
+                         text=True, env=env, cwd=src.script.parent)
+    if out.returncode != 0:
+        raise BuildError(f"{src.name}: importing {src.script.name} failed:\n{out.stderr}")
+    return {Path(f).resolve() for f in out.stdout.splitlines() if f}
+
+
+def _lean(entries: dict[str, bytes], src: FmuSource) -> dict[str, bytes]:
+    """Only the modules the FMU runs: ours that its slave imports, pythonfmu's slave side."""
+    used = _runtime_files(src)
+    ours = {pkg.name for pkg in src.packages}
+    kept = {}
+    for name, data in entries.items():
+        parts = name.split("/")
+        if len(parts) >= 3 and parts[0] == "resources" and name.endswith(".py"):
+            if parts[1] in ours and ROOT.joinpath(*parts[1:]).resolve() not in used:
+                continue
+            if parts[1] == "pythonfmu" and (len(parts) > 3
+                                            or parts[2][:-3] not in PYTHONFMU_RUNTIME):
+                continue
+        kept[name] = data
+    kept["resources/pythonfmu/__init__.py"] = PYTHONFMU_INIT
+    return kept
+
+
 def _site_paths() -> str:
     paths = [*site.getsitepackages(), site.getusersitepackages()]
     return "".join(p + "\n" for p in paths if Path(p).is_dir())
@@ -304,6 +351,7 @@ def build_fmu(name: str, dest_dir: Path) -> Path:
                 if not i.is_dir() and "__pycache__" not in i.filename
                 and not i.filename.startswith("binaries/win64/")
             }
+        entries = _lean(entries, src)
         # pythonfmu's binary moves aside; the shim takes its name.
         binary = f"binaries/linux64/{name}.so"
         entries[f"binaries/linux64/{name}_pythonfmu.so"] = entries.pop(binary)

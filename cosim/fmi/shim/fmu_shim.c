@@ -34,6 +34,18 @@
 
 #include "fmi2Functions.h"
 
+/* The oldest versions of the symbols glibc 2.34 moved into libc from libdl and libpthread
+ * (linking on a newer glibc binds GLIBC_2.34): the shim then needs no newer glibc than
+ * pythonfmu's binary beside it (GLIBC_2.32). */
+#if defined(__x86_64__) && defined(__GLIBC__)
+__asm__(".symver dlopen,dlopen@GLIBC_2.2.5");
+__asm__(".symver dlsym,dlsym@GLIBC_2.2.5");
+__asm__(".symver dlclose,dlclose@GLIBC_2.2.5");
+__asm__(".symver dlerror,dlerror@GLIBC_2.2.5");
+__asm__(".symver dladdr,dladdr@GLIBC_2.2.5");
+__asm__(".symver pthread_once,pthread_once@GLIBC_2.2.5");
+#endif
+
 typedef struct Wrap {
     fmi2Component inner;
     fmi2CallbackFunctions host;
