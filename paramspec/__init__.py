@@ -206,11 +206,15 @@ class SlaveSpec:
         the output before the next ``doStep`` (the model description's
         ``dependencies``). An output not listed depends on no input: it changes only
         in ``doStep``.
+    requires : dict of str to str
+        Package -> when the FMU needs it ("" = always), for packages beyond the standard
+        library (the build refuses a slave that imports an undeclared one).
     """
 
     parameters: type | None
     signals: tuple[Signal, ...]
     feedthrough: dict[str, tuple[str, ...]] = field(default_factory=dict)
+    requires: dict[str, str] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         outputs = {s.name for s in self.signals if s.causality == "output"}

@@ -33,7 +33,9 @@ from plant.tether import TetherSolveError
 #: What the FMU declares; read by the adapter and by the build. Setting ``u`` changes
 #: the thrust and the acceleration at once; the state and the other forces only in doStep
 #: (so a regulator whose ``u`` depends on ``y`` forms no algebraic loop with the plant).
-SLAVE = SlaveSpec(RovParameters, SIGNALS, feedthrough={"F_p": ("u",), "a": ("u",)})
+SLAVE = SlaveSpec(RovParameters, SIGNALS, feedthrough={"F_p": ("u",), "a": ("u",)},
+                  requires={"scipy": "only for a heavy tether, w_c > 0, whose shallow nodes "
+                                     "are shot"})
 
 
 @support.fast_access

@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import importlib
 import re
 import subprocess
 import sys
 import zipfile
+from pathlib import Path
 
 import pytest
 from fmpy import read_model_description
@@ -172,3 +174,34 @@ def test_the_shim_needs_no_newer_glibc_than_pythonfmus_binary(fmu_dir, tmp_path)
         shim = _glibc_needed(z.read("binaries/linux64/Regulator.so"), tmp_path)
         inner = _glibc_needed(z.read("binaries/linux64/Regulator_pythonfmu.so"), tmp_path)
     assert shim <= inner, (shim, inner)
+
+
+@pytest.mark.parametrize("name", FMUS)
+def test_each_fmu_declares_what_it_needs_to_run(fmu_dir, name):
+    spec = importlib.import_module(SOURCES[name].module).SLAVE
+    md = read_model_description(str(fmu_dir / f"{name}.fmu"))
+    with zipfile.ZipFile(fmu_dir / f"{name}.fmu") as z:
+        lines = z.read("resources/REQUIREMENTS.txt").decode().splitlines()
+    python = f"CPython {sys.version_info.major}.{sys.version_info.minor}"
+    assert lines[1].startswith(f"python: {python} with a shared libpython")
+    assert md.description.endswith(f"Needs {python} and "
+                                   + ("scipy (only for a heavy tether, w_c > 0, whose shallow "
+                                      "nodes are shot)" if name == "RovPlant" else
+                                      "no package beyond the standard library")
+                                   + " (resources/REQUIREMENTS.txt)")
+    assert [ln for ln in lines if ln.startswith("package")] == (
+        [f"package: scipy ({spec.requires['scipy']})"] if name == "RovPlant"
+        else ["packages: none beyond the standard library"])
+
+
+def test_a_slave_importing_an_undeclared_package_is_not_built():
+    import site
+
+    from cosim.fmi.build import BuildError, _requirements
+
+    src = SOURCES["Regulator"]
+    spec = importlib.import_module(src.module).SLAVE
+    numpy = Path(site.getsitepackages()[0]) / "numpy" / "__init__.py"
+    with pytest.raises(BuildError, match=r"imports \['numpy'\], which "
+                                         r"regulator.slave_regulator.SLAVE.requires does not"):
+        _requirements(src, spec, {numpy.resolve()})

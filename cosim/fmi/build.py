@@ -42,6 +42,8 @@ SHIM_SOURCE = Path(__file__).resolve().parent / "shim" / "fmu_shim.c"
 PYTHON_PATHS_ENTRY = "resources/python_paths.txt"
 #: Inside the archive: the hash of the sources it was built from.
 SOURCE_HASH_ENTRY = "resources/source_hash.txt"
+#: Inside the archive: what the FMU needs to run (Python version, packages).
+REQUIREMENTS_ENTRY = "resources/REQUIREMENTS.txt"
 #: Inside the archive: the GUID, which the FMU's binary compares with the host's.
 GUID_ENTRY = "resources/guid.txt"
 _ZIP_TIME = (1980, 1, 1, 0, 0, 0)
@@ -274,23 +276,52 @@ PYTHONFMU_RUNTIME = ("__init__", "_version", "default_experiment", "enums", "fmi
 
 
 def _runtime_files(src: FmuSource) -> set[Path]:
-    """Our source files the slave imports, found by importing it in a fresh interpreter
-    the way pythonfmu's binary does (its script as a top-level module). Our packages
-    import nothing lazily but scipy (plant/tether.py's shooting)."""
+    """Every source file the slave imports, found by importing it in a fresh interpreter
+    the way pythonfmu's binary does (its script as a top-level module), without the site
+    module's hooks (.pth files) but with the site-packages folders on the path. Our
+    packages import nothing lazily but scipy (plant/tether.py's shooting)."""
     code = ("import importlib, sys; importlib.import_module(sys.argv[1]); "
             "print('\\n'.join(getattr(m, '__file__', None) or '' for m in list(sys.modules.values())))")
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
-    env["PYTHONPATH"] = os.pathsep.join([str(src.script.parent), str(ROOT)])
-    out = subprocess.run([sys.executable, "-c", code, src.script.stem], capture_output=True,
-                         text=True, env=env, cwd=src.script.parent)
+    env["PYTHONPATH"] = os.pathsep.join([str(src.script.parent), str(ROOT), *_site_dirs()])
+    out = subprocess.run([sys.executable, "-S", "-c", code, src.script.stem],
+                         capture_output=True, text=True, env=env, cwd=src.script.parent)
     if out.returncode != 0:
         raise BuildError(f"{src.name}: importing {src.script.name} failed:\n{out.stderr}")
     return {Path(f).resolve() for f in out.stdout.splitlines() if f}
 
 
-def _lean(entries: dict[str, bytes], src: FmuSource) -> dict[str, bytes]:
+def _requirements(src: FmuSource, spec: SlaveSpec, used: set[Path]) -> str:
+    """``resources/REQUIREMENTS.txt``: the Python and the packages the FMU needs. Raises
+    BuildError for a package the slave imports that its ``SLAVE.requires`` omits."""
+    sites = [Path(d).resolve() for d in _site_dirs()]
+    imported = {f.relative_to(d).parts[0].split(".")[0] for f in used for d in sites
+                if f.is_relative_to(d)} - {"pythonfmu"}
+    missing = imported - spec.requires.keys()
+    if missing:
+        raise BuildError(f"{src.name}: its slave imports {sorted(missing)}, which "
+                         f"{src.module}.SLAVE.requires does not declare")
+    lines = [f"# What {src.name}.fmu needs to run (rov-lfm-cosim {_version()}).",
+             f"python: CPython {sys.version_info.major}.{sys.version_info.minor} with a "
+             "shared libpython (the version it was built and tested with)"]
+    lines += [f"package: {name}" + (f" ({when})" if when else "")
+              for name, when in sorted(spec.requires.items())]
+    if not spec.requires:
+        lines.append("packages: none beyond the standard library")
+    return "\n".join(lines) + "\n"
+
+
+def requirement_summary(spec: SlaveSpec) -> str:
+    """The same in one sentence, for the model description."""
+    packages = ("no package beyond the standard library" if not spec.requires else
+                ", ".join(name + (f" ({when})" if when else "")
+                          for name, when in sorted(spec.requires.items())))
+    return (f"Needs CPython {sys.version_info.major}.{sys.version_info.minor} and {packages} "
+            "(resources/REQUIREMENTS.txt)")
+
+
+def _lean(entries: dict[str, bytes], src: FmuSource, used: set[Path]) -> dict[str, bytes]:
     """Only the modules the FMU runs: ours that its slave imports, pythonfmu's slave side."""
-    used = _runtime_files(src)
     ours = {pkg.name for pkg in src.packages}
     kept = {}
     for name, data in entries.items():
@@ -306,9 +337,12 @@ def _lean(entries: dict[str, bytes], src: FmuSource) -> dict[str, bytes]:
     return kept
 
 
+def _site_dirs() -> list[str]:
+    return [p for p in (*site.getsitepackages(), site.getusersitepackages()) if Path(p).is_dir()]
+
+
 def _site_paths() -> str:
-    paths = [*site.getsitepackages(), site.getusersitepackages()]
-    return "".join(p + "\n" for p in paths if Path(p).is_dir())
+    return "".join(p + "\n" for p in _site_dirs())
 
 
 def _serialize(root: ET.Element) -> bytes:
@@ -351,7 +385,8 @@ def build_fmu(name: str, dest_dir: Path) -> Path:
                 if not i.is_dir() and "__pycache__" not in i.filename
                 and not i.filename.startswith("binaries/win64/")
             }
-        entries = _lean(entries, src)
+        used = _runtime_files(src)
+        entries = _lean(entries, src, used)
         # pythonfmu's binary moves aside; the shim takes its name.
         binary = f"binaries/linux64/{name}.so"
         entries[f"binaries/linux64/{name}_pythonfmu.so"] = entries.pop(binary)
@@ -359,6 +394,9 @@ def build_fmu(name: str, dest_dir: Path) -> Path:
         compile_shim(name, shim)
         entries[binary] = shim.read_bytes()
     root = _complete_model_description(entries.pop("modelDescription.xml"), src)
+    spec: SlaveSpec = importlib.import_module(src.module).SLAVE
+    entries[REQUIREMENTS_ENTRY] = _requirements(src, spec, used).encode()
+    root.set("description", f"{root.get('description')}. {requirement_summary(spec)}")
     entries[SOURCE_HASH_ENTRY] = (source_hash(src) + "\n").encode()
     entries[PYTHON_PATHS_ENTRY] = _site_paths().encode()
     # The GUID names the content: hash everything with the GUID left blank.
