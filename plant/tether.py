@@ -228,13 +228,14 @@ class TetherTable:
             try:
                 if not shooting:
                     try:
-                        sol = _continue_to(family, ds_nodes[i], qs[i], path, q_of)
+                        sol = _continue_to(family, ds_nodes[i], qs[i], path)
                     except TetherSolveError:
                         if not sols:
                             raise
                         shooting = True
                 if shooting:
-                    sol = _shoot_to(cfg, ds_nodes[i], sols[i + 1])
+                    prev = sols[i + 1]  # shot from its neighbour's stern values
+                    sol = solve_tether(cfg, ds_nodes[i], (prev.tension_stern, prev.theta_stern))
             except TetherSolveError:
                 if ds_nodes[i] > d_shallowest_fallback:
                     raise
@@ -282,11 +283,13 @@ class TetherTable:
 
 
 def _continue_to(family: _ShapeFamily, depth: float, q: float,
-                 path: list[tuple[float, float, tuple[float, float, float]]],
-                 q_of) -> TetherSolution:
+                 path: list[tuple[float, float, tuple[float, float, float]]]) -> TetherSolution:
     """Solve at ``depth`` (grid coordinate ``q``) from a linear extrapolation in ``q`` of
-    the last two solutions on ``path`` (``(q, depth, p)``, appended to); on failure, walk
-    there from the last one in eight steps."""
+    the last two solutions on ``path`` (``(q, depth, p)``, appended to). Raises
+    TetherSolveError where the family cannot hold the node (the caller shoots then). No
+    walk in smaller steps: from the default tether's solution at 21.7 m, Newton converged
+    at every depth tried up to 3 m, and one such walk never succeeded where the direct
+    solve had failed on any of twelve parameter sets."""
     def predict(q: float, depth: float) -> tuple[float, float, float]:
         if not path:
             return family.first_guess(depth)
@@ -296,32 +299,8 @@ def _continue_to(family: _ShapeFamily, depth: float, q: float,
         f = (q - q2) / (q2 - q1)
         return tuple(b + f * (b - a) for a, b in zip(p1, p2, strict=True))
 
-    try:
-        sol, p = family.solve(depth, predict(q, depth))
-    except TetherSolveError:
-        if not path:
-            raise
-        d0 = path[-1][1]
-        for j in range(1, 9):
-            d = d0 + (depth - d0) * j / 8
-            sol, p = family.solve(d, predict(q_of(d), d))
-            path.append((q_of(d), d, p))
-        return sol
+    sol, p = family.solve(depth, predict(q, depth))
     path.append((q, depth, p))
-    return sol
-
-
-def _shoot_to(cfg: TetherConfig, depth: float, prev: TetherSolution) -> TetherSolution:
-    """Shoot at ``depth`` from the neighbouring solution ``prev``; on failure, walk there
-    from ``prev`` in eight steps."""
-    try:
-        return solve_tether(cfg, depth, (prev.tension_stern, prev.theta_stern))
-    except TetherSolveError:
-        pass
-    sol = prev
-    for j in range(1, 9):
-        d = prev.depth + (depth - prev.depth) * j / 8
-        sol = solve_tether(cfg, d, (sol.tension_stern, sol.theta_stern))
     return sol
 
 

@@ -5,6 +5,7 @@ solver ``solve_tether`` (scipy ``solve_ivp`` + ``root`` in arc length) it replac
 from __future__ import annotations
 
 import math
+import re
 import subprocess
 import sys
 import warnings
@@ -52,6 +53,10 @@ def test_integration_against_closed_forms():
     # The interpolant's own bound, h^4 / 384 times max |y^(4)| (1 here): 5e-9 for the
     # largest step, 0.037 rad (measured 3.8e-9); 1e-7 leaves room for other step choices.
     assert exact < 1e-9 < interp < 1e-7
+    # Each interval is interpolated from its own two ends, the last one too: the
+    # interpolant passes through every step's value (to rounding).
+    for t, y in zip(osc.t, osc.y, strict=True):
+        assert osc(t) == pytest.approx(y, rel=1e-15, abs=1e-15), t
 
 
 def test_integration_stops_where_told():
@@ -175,8 +180,21 @@ def test_a_heavy_line_up_to_its_critical_angle():
 
 
 def test_no_normal_load_is_refused_by_name():
-    with pytest.raises(TetherSolveError, match=r"C_n = 0 and w_c = 0"):
+    with pytest.raises(TetherSolveError, match=re.escape(
+            "the tether carries no normal load (C_n = 0 and w_c = 0): no equilibrium shape "
+            "other than the straight line at the taut depth")):
         TetherTable.build(TetherConfig(C_n=0.0))
+
+
+def test_a_depth_the_line_cannot_reach_is_a_shooting_failure_saying_by_how_much():
+    # 22 m below a point 45 m aft is sqrt(45^2 + 22^2) = 50.09 m from the stern: a 50 m
+    # line misses it by 0.09 m at the very least (straight towards it).
+    with pytest.raises(TetherSolveError) as err:
+        solve_tether(TetherConfig(), 22.0)
+    found = re.fullmatch(r"tether equilibrium at depth 22 m did not converge "
+                         r"\(miss ([0-9.e-]+) m\)", str(err.value))
+    assert found, str(err.value)
+    assert float(found.group(1)) >= math.hypot(45.0, 22.0) - 50.0 - 5e-4  # .3g rounding
 
 
 def test_a_table_is_built_without_importing_scipy():
