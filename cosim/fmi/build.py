@@ -3,8 +3,10 @@
 pythonfmu writes no units, no ``InitialUnknowns``, a fresh GUID and a timestamp on every
 build. After ``pythonfmu build`` this step rewrites
 ``modelDescription.xml`` with a ``UnitDefinitions`` block and a unit on every Real,
-bounds where they are known, and ``ModelStructure/InitialUnknowns``; it derives the GUID
-from the archive's content and writes the archive with fixed timestamps and sorted
+bounds where they are known, each output's ``dependencies``, ``InitialUnknowns``, a
+``DefaultExperiment``, the version and what the FMU needs to run; it keeps only the
+modules the slave imports, puts the C shim in front of pythonfmu's binary, derives the
+GUID from the archive's content and writes the archive with fixed timestamps and sorted
 entries, so that building twice from the same sources gives byte-identical files.
 """
 
@@ -363,7 +365,7 @@ def _write_deterministic(dest: Path, entries: dict[str, bytes]) -> None:
 
 
 def build_fmu(name: str, dest_dir: Path) -> Path:
-    """Build one FMU (``"Regulator"`` or ``"RovPlant"``) into ``dest_dir``.
+    """Build one FMU (a name of :data:`FMU_NAMES`) into ``dest_dir``.
 
     Returns the path of the ``.fmu`` file.
     """
