@@ -198,7 +198,7 @@ def test_a_step_starts_where_the_last_one_ended(fmu_dir, logged, fmu):
     s.doStep(0.003 * (1 + 5e-10), 0.001)  # inside 1e-9 relative: a master's rounding
 
 
-def test_a_freed_instance_is_refused_and_freeing_it_again_does_nothing(regulator_fmu):
+def test_a_freed_instance_is_refused_and_freeing_it_again_does_nothing(regulator_fmu, tmp_path):
     """pythonfmu's binary crashed the host (SIGSEGV) on a second fmi2FreeInstance. In a
     child process, so that a crash fails this test instead of the test worker."""
     script = f"""
@@ -206,7 +206,8 @@ from ctypes import c_double, c_uint
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave
 md = read_model_description({str(regulator_fmu)!r})
-s = FMU2Slave(guid=md.guid, unzipDirectory=extract({str(regulator_fmu)!r}),
+s = FMU2Slave(guid=md.guid, unzipDirectory=extract({str(regulator_fmu)!r},
+                                                   unzipdir={str(tmp_path / "fmu")!r}),
               modelIdentifier="Regulator", instanceName="x")
 s.instantiate()
 c, dll = s.component, s.dll
@@ -218,7 +219,7 @@ dll.fmi2FreeInstance(c)
 print("freed twice")
 """
     out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
-                         timeout=120, cwd=Path(regulator_fmu).parent)
+                         timeout=120, cwd=tmp_path)
     assert out.returncode == 0, (out.returncode, out.stderr)
     assert out.stdout.split("\n")[:2] == ["after free: 3 3 3", "freed twice"]
 
