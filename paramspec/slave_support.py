@@ -8,8 +8,10 @@ getter or setter, built once, so a call costs a dict lookup and a function call.
 from __future__ import annotations
 
 import abc
+import copy
 import math
 import operator
+import pickle
 import sys
 from pathlib import Path
 from typing import Any
@@ -182,15 +184,46 @@ def set_string(self, vrs, values):
     _refuse(self, vrs, "String", {})
 
 
+#: A slave's attributes that are FMI machinery, not state: pythonfmu's registry of
+#: variables (getters that close over the slave), its log and identity, our access tables.
+_NOT_STATE = frozenset({"vars", "log_queue", "_tables", "instance_name", "resources",
+                        "visible", "guid", "author", "license", "version", "copyright",
+                        "modelName", "description", "default_experiment"})
+
+
+def _get_fmu_state(self) -> dict[str, Any]:
+    """A deep copy of everything else: the model or law object with all its internal
+    state, the inputs, the parameters, the flags (initialized, failed)."""
+    return copy.deepcopy({k: v for k, v in vars(self).items() if k not in _NOT_STATE})
+
+
+def _set_fmu_state(self, state: dict[str, Any]) -> None:
+    # A copy again: the host may set one state any number of times.
+    for name, value in copy.deepcopy(state).items():
+        setattr(self, name, value)
+
+
+def _fmu_state_to_bytes(state: dict[str, Any]) -> bytes:
+    return pickle.dumps(state, protocol=pickle.HIGHEST_PROTOCOL)
+
+
+def _fmu_state_from_bytes(data: bytes) -> dict[str, Any]:
+    # Bytes this FMU serialized for the host (FMI trusts the host with its own states).
+    return pickle.loads(data)
+
+
 _ACCESSORS = {
     "get_real": get_real, "get_integer": get_integer, "get_boolean": get_boolean,
     "get_string": get_string, "set_real": set_real, "set_integer": set_integer,
     "set_boolean": set_boolean, "set_string": set_string,
+    "_get_fmu_state": _get_fmu_state, "_set_fmu_state": _set_fmu_state,
+    "_fmu_state_to_bytes": staticmethod(_fmu_state_to_bytes),
+    "_fmu_state_from_bytes": staticmethod(_fmu_state_from_bytes),
 }
 
 
 def fast_access(cls: type) -> type:
-    """Class decorator: give a slave the get/set entry points above.
+    """Class decorator: give a slave the get/set entry points and the FMU state above.
 
     A decorator rather than a base class, because pythonfmu's binary finds the slave
     class by the literal pattern ``class Name(Fmi2Slave):``.

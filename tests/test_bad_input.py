@@ -241,12 +241,6 @@ def test_reset_returns_to_the_initial_state(plant_fmu):
         f.close()
 
 
-def test_fmu_state_is_declared_unsupported(fmu_dir):
-    for name in ("Regulator", "RovPlant", "Task"):
-        cs = read_model_description(str(fmu_dir / f"{name}.fmu")).coSimulation
-        assert not cs.canGetAndSetFMUstate and not cs.canSerializeFMUstate
-
-
 def test_two_plant_instances_are_independent(plant_fmu):
     a, b = Logged(plant_fmu), Logged(plant_fmu)
     try:

@@ -38,7 +38,8 @@ def test_model_description_is_complete(fmu_dir, name):
     assert [u.variable for u in md.outputs] == outputs
     assert {u.variable.name for u in md.initialUnknowns} == {v.name for v in outputs}
     cs = md.coSimulation
-    assert cs.canGetAndSetFMUstate is False and cs.canSerializeFMUstate is False
+    # True since a test shows it (tests/test_model_structure.py).
+    assert cs.canGetAndSetFMUstate is True and cs.canSerializeFMUstate is True
     assert cs.needsExecutionTool is True  # a Python interpreter
     assert md.guid.startswith("{") and md.generationDateAndTime is None
 

@@ -5,12 +5,14 @@ themselves: every input of a running instance perturbed, every output read back.
 from __future__ import annotations
 
 import importlib
+import math
 import shutil
 import tomllib
 from pathlib import Path
 
 import pytest
 from fmpy import read_model_description
+from fmpy.fmi1 import FMICallException
 from fmpy_driver import open_slave
 
 from cosim.config import RunConfig
@@ -167,34 +169,69 @@ def test_an_instantiation_the_fmu_cannot_serve_is_null_with_a_message(regulator_
         shutil.rmtree(folder, ignore_errors=True)
 
 
-@pytest.mark.parametrize("name", FMUS)
-def test_fmu_state_calls_are_refused_not_answered_ok(fmu_dir, name):
-    """canGetAndSetFMUstate is false: pythonfmu's binary answered fmi2OK to
-    fmi2GetFMUstate and fmi2SetFMUstate and restored nothing. Each FMU-state call is an
-    fmi2Error with a message naming it and the instance, and the instance steps on."""
-    from ctypes import byref, c_size_t, c_void_p, create_string_buffer
+def _inputs(name: str, k: int) -> dict[str, float]:
+    """A deterministic input at step k around the operating point (SI units)."""
+    wobble = math.sin(k / 40.0)
+    return {n: v + (0.02 if n != "u" else 0.2) * wobble
+            for n, v in OPERATING_POINT[name].items()}
 
-    md = read_model_description(str(fmu_dir / f"{name}.fmu"))
-    assert md.coSimulation.canGetAndSetFMUstate is False
-    assert md.coSimulation.canSerializeFMUstate is False
+
+def _drive(slave, md, vr, name: str, k0: int, k1: int) -> list[tuple]:
+    """Steps k0..k1-1 of 1 ms with the inputs above; every output after each step."""
+    trace = []
+    for k in range(k0, k1):
+        inputs = _inputs(name, k)
+        if inputs:
+            slave.setReal([vr[n] for n in inputs], list(inputs.values()))
+        slave.doStep(currentCommunicationPoint=k * 0.001, communicationStepSize=0.001)
+        trace.append(tuple(_outputs(slave, md).values()))
+    return trace
+
+
+@pytest.mark.parametrize("name", FMUS)
+def test_a_restored_fmu_state_continues_bit_identically(fmu_dir, name):
+    """Run 0.3 s, get the state, run to 0.6 s, set the state, run to 0.6 s again: the same
+    trace to the bit; the state serialized, then deserialized and set in a fresh instance,
+    continues the same way. pythonfmu's binary answered fmi2OK and restored nothing."""
+    path = fmu_dir / f"{name}.fmu"
+    md = read_model_description(str(path))
+    assert md.coSimulation.canGetAndSetFMUstate is True
+    assert md.coSimulation.canSerializeFMUstate is True
+    k0 = 24_500 if name == "Task" else 0  # the window holds the task's switch at 25 s
+    with open_slave(path) as (slave, vr):
+        _drive(slave, md, vr, name, 0, k0 + 300)
+        state = slave.getFMUstate()
+        first = _drive(slave, md, vr, name, k0 + 300, k0 + 600)
+        slave.setFMUstate(state)
+        again = _drive(slave, md, vr, name, k0 + 300, k0 + 600)
+        slave.setFMUstate(state)  # a state can be set again
+        assert _drive(slave, md, vr, name, k0 + 300, k0 + 310) == first[:10]
+        blob = slave.serializeFMUstate(state)
+        slave.freeFMUstate(state)
+    assert again == first
+    assert len(set(first)) > 1  # the outputs do move over the interval
+    with open_slave(path, name="fresh") as (fresh, vr):
+        restored = fresh.deSerializeFMUstate(blob)
+        fresh.setFMUstate(restored)
+        assert _drive(fresh, md, vr, name, k0 + 300, k0 + 600) == first
+        fresh.freeFMUstate(restored)
+
+
+def test_a_state_restores_the_clock_and_foreign_bytes_are_refused(regulator_fmu):
+    """The shim keeps its own record of where the next step starts in the state: after
+    a restore, the step from the state's time is the one accepted."""
     messages: list = []
-    with open_slave(fmu_dir / f"{name}.fmu", name="probe", messages=messages) as (slave, _):
-        dll, c, state, size = slave.dll, slave.component, c_void_p(), c_size_t()
-        buf = create_string_buffer(16)
-        calls = {
-            "fmi2GetFMUstate": lambda: dll.fmi2GetFMUstate(c, byref(state)),
-            "fmi2SetFMUstate": lambda: dll.fmi2SetFMUstate(c, state),
-            "fmi2FreeFMUstate": lambda: dll.fmi2FreeFMUstate(c, byref(state)),
-            "fmi2SerializedFMUstateSize": lambda: dll.fmi2SerializedFMUstateSize(
-                c, state, byref(size)),
-            "fmi2SerializeFMUstate": lambda: dll.fmi2SerializeFMUstate(c, state, buf, 16),
-            "fmi2DeSerializeFMUstate": lambda: dll.fmi2DeSerializeFMUstate(
-                c, buf, 16, byref(state)),
-        }
-        for fn, call in calls.items():
-            del messages[:]
-            assert call() == 3, fn  # fmi2Error
-            assert messages == [("probe", 3, "logStatusError",
-                                 f"{fn} is not supported: canGetAndSetFMUstate and "
-                                 "canSerializeFMUstate are false")]
-        slave.doStep(currentCommunicationPoint=0.0, communicationStepSize=0.001)
+    with open_slave(regulator_fmu, messages=messages) as (slave, _):
+        slave.doStep(0.0, 0.001)
+        state = slave.getFMUstate()
+        slave.doStep(0.001, 0.001)
+        slave.setFMUstate(state)
+        with pytest.raises(FMICallException, match="status 3"):
+            slave.doStep(0.002, 0.001)
+        slave.doStep(0.001, 0.001)
+        del messages[:]
+        with pytest.raises(FMICallException, match="status 3"):
+            slave.deSerializeFMUstate(b"not a state of this FMU, long enough")
+        assert messages[-1][3] == ("fmi2DeSerializeFMUstate refused: 36 bytes that this FMU "
+                                   "did not serialize")
+        slave.freeFMUstate(state)

@@ -380,6 +380,7 @@ def build_fmu(name: str, dest_dir: Path) -> Path:
         raw = FmuBuilder.build_FMU(
             src.script, dest=Path(tmp), project_files=list(src.packages),
             needsExecutionTool="true", canHandleVariableCommunicationStepSize="true",
+            canGetAndSetFMUstate="true", canSerializeFMUstate="true",
         )
         with zipfile.ZipFile(raw) as z:
             entries = {

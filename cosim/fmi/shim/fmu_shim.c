@@ -24,6 +24,7 @@
 #define _GNU_SOURCE
 #include <ctype.h>
 #include <dlfcn.h>
+#include <stdint.h>
 #include <math.h>
 #include <pthread.h>
 #include <stdarg.h>
@@ -472,23 +473,133 @@ FORWARD_LIVE(fmi2SetBoolean,
         (w->inner, vr, n, v))
 FORWARD_LIVE(fmi2SetString, (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2String v[]),
         (w->inner, vr, n, v))
-/* pythonfmu's binary answers fmi2OK to the FMU-state calls and restores nothing (and
- * fails fatally on serialization): refused here, as the model description declares. */
-#define REFUSE(name, params)                                                               \
-    fmi2Status name params                                                                 \
-    {                                                                                      \
-        GUARD(c)                                                                           \
-        say(w, fmi2Error, #name " is not supported: canGetAndSetFMUstate and "             \
-                          "canSerializeFMUstate are false");                               \
-        return fmi2Error;                                                                  \
+/* An FMU state: the slave's (pythonfmu's binary keeps the Python object the slave's
+ * _get_fmu_state returns) and the shim's own clock and terminated flag, which a restored
+ * state brings back with it. Serialized as a header before the slave's bytes. */
+typedef struct {
+    fmi2FMUstate inner;
+    int have_time, terminated;
+    double next_time;
+} ShimState;
+
+typedef struct {
+    char magic[8];
+    double next_time;
+    int32_t have_time, terminated;
+} StateHeader;
+static const char STATE_MAGIC[8] = "rovshim1";
+
+fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *s)
+{
+    GUARD(c)
+    if (s == NULL)
+        return fmi2Error;
+    ShimState *st = (ShimState *)*s; /* non-NULL: a state of ours to overwrite */
+    if (st != NULL && st->inner != NULL)
+        p_fmi2FreeFMUstate(w->inner, &st->inner);
+    fmi2FMUstate inner = NULL;
+    fmi2Status r = settle(w, p_fmi2GetFMUstate(w->inner, &inner));
+    if (r > fmi2Warning)
+        return r;
+    if (st == NULL && (st = (ShimState *)calloc(1, sizeof *st)) == NULL) {
+        p_fmi2FreeFMUstate(w->inner, &inner);
+        return fmi2Error;
     }
-REFUSE(fmi2GetFMUstate, (fmi2Component c, fmi2FMUstate *s))
-REFUSE(fmi2SetFMUstate, (fmi2Component c, fmi2FMUstate s))
-REFUSE(fmi2FreeFMUstate, (fmi2Component c, fmi2FMUstate *s))
-REFUSE(fmi2SerializedFMUstateSize, (fmi2Component c, fmi2FMUstate s, size_t *size))
-REFUSE(fmi2SerializeFMUstate, (fmi2Component c, fmi2FMUstate s, fmi2Byte b[], size_t size))
-REFUSE(fmi2DeSerializeFMUstate,
-       (fmi2Component c, const fmi2Byte b[], size_t size, fmi2FMUstate *s))
+    st->inner = inner;
+    st->have_time = w->have_time;
+    st->terminated = w->terminated;
+    st->next_time = w->next_time;
+    *s = st;
+    return r;
+}
+
+fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate s)
+{
+    GUARD(c)
+    ShimState *st = (ShimState *)s;
+    if (st == NULL || st->inner == NULL) {
+        say(w, fmi2Error, "fmi2SetFMUstate refused: no FMU state given");
+        return fmi2Error;
+    }
+    fmi2Status r = settle(w, p_fmi2SetFMUstate(w->inner, st->inner));
+    if (r <= fmi2Warning) {
+        w->have_time = st->have_time;
+        w->terminated = st->terminated;
+        w->next_time = st->next_time;
+    }
+    return r;
+}
+
+fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *s)
+{
+    GUARD(c)
+    if (s == NULL || *s == NULL)
+        return fmi2OK;
+    ShimState *st = (ShimState *)*s;
+    fmi2Status r = st->inner != NULL ? settle(w, p_fmi2FreeFMUstate(w->inner, &st->inner)) : fmi2OK;
+    free(st);
+    *s = NULL;
+    return r;
+}
+
+fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate s, size_t *size)
+{
+    GUARD(c)
+    ShimState *st = (ShimState *)s;
+    if (st == NULL || size == NULL)
+        return fmi2Error;
+    size_t n = 0;
+    fmi2Status r = settle(w, p_fmi2SerializedFMUstateSize(w->inner, st->inner, &n));
+    *size = n + sizeof(StateHeader);
+    return r;
+}
+
+fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate s, fmi2Byte b[], size_t size)
+{
+    GUARD(c)
+    ShimState *st = (ShimState *)s;
+    if (st == NULL || b == NULL || size < sizeof(StateHeader)) {
+        say(w, fmi2Error, "fmi2SerializeFMUstate refused: no state, or a buffer of %zu bytes "
+                          "(fmi2SerializedFMUstateSize gives the size)", size);
+        return fmi2Error;
+    }
+    StateHeader h;
+    memcpy(h.magic, STATE_MAGIC, sizeof h.magic);
+    h.next_time = st->next_time;
+    h.have_time = st->have_time;
+    h.terminated = st->terminated;
+    memcpy(b, &h, sizeof h);
+    return settle(w, p_fmi2SerializeFMUstate(w->inner, st->inner, b + sizeof h, size - sizeof h));
+}
+
+fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte b[], size_t size,
+                                   fmi2FMUstate *s)
+{
+    GUARD(c)
+    StateHeader h;
+    if (b == NULL || s == NULL || size < sizeof h ||
+        memcmp(memcpy(&h, b, sizeof h), STATE_MAGIC, sizeof h.magic) != 0) {
+        say(w, fmi2Error, "fmi2DeSerializeFMUstate refused: %zu bytes that this FMU did not "
+                          "serialize", size);
+        return fmi2Error;
+    }
+    fmi2FMUstate inner = NULL;
+    fmi2Status r = settle(w, p_fmi2DeSerializeFMUstate(w->inner, b + sizeof h, size - sizeof h,
+                                                        &inner));
+    if (r > fmi2Warning)
+        return r;
+    ShimState *st = (ShimState *)calloc(1, sizeof *st);
+    if (st == NULL) {
+        p_fmi2FreeFMUstate(w->inner, &inner);
+        return fmi2Error;
+    }
+    st->inner = inner;
+    st->have_time = h.have_time;
+    st->terminated = h.terminated;
+    st->next_time = h.next_time;
+    *s = st;
+    return r;
+}
 FORWARD(fmi2GetDirectionalDerivative,
         (fmi2Component c, const fmi2ValueReference u[], size_t nu, const fmi2ValueReference z[],
          size_t nz, const fmi2Real dv[], fmi2Real dz[]),
