@@ -304,22 +304,25 @@ def _requirements(src: FmuSource, spec: SlaveSpec, used: set[Path]) -> str:
         raise BuildError(f"{src.name}: its slave imports {sorted(missing)}, which "
                          f"{src.module}.SLAVE.requires does not declare")
     lines = [f"# What {src.name}.fmu needs to run (rov-lfm-cosim {_version()}).",
-             f"python: CPython {sys.version_info.major}.{sys.version_info.minor} with a "
-             "shared libpython (the version it was built and tested with)"]
-    lines += [f"package: {name}" + (f" ({when})" if when else "")
-              for name, when in sorted(spec.requires.items())]
+             f"python: {_PYTHON} with a shared libpython (the version it was built and "
+             "tested with)"]
+    lines += [f"package: {p}" for p in _packages(spec)]
     if not spec.requires:
         lines.append("packages: none beyond the standard library")
     return "\n".join(lines) + "\n"
 
 
-def requirement_summary(spec: SlaveSpec) -> str:
-    """The same in one sentence, for the model description."""
-    packages = ("no package beyond the standard library" if not spec.requires else
-                ", ".join(name + (f" ({when})" if when else "")
-                          for name, when in sorted(spec.requires.items())))
-    return (f"Needs CPython {sys.version_info.major}.{sys.version_info.minor} and {packages} "
-            "(resources/REQUIREMENTS.txt)")
+_PYTHON = f"CPython {sys.version_info.major}.{sys.version_info.minor}"
+
+
+def _packages(spec: SlaveSpec) -> list[str]:
+    return [name + (f" ({when})" if when else "") for name, when in sorted(spec.requires.items())]
+
+
+def _requirement_summary(spec: SlaveSpec) -> str:
+    """What ``resources/REQUIREMENTS.txt`` says, in one sentence for the description."""
+    packages = ", ".join(_packages(spec)) or "no package beyond the standard library"
+    return f"Needs {_PYTHON} and {packages} (resources/REQUIREMENTS.txt)"
 
 
 def _lean(entries: dict[str, bytes], src: FmuSource, used: set[Path]) -> dict[str, bytes]:
@@ -399,7 +402,7 @@ def build_fmu(name: str, dest_dir: Path) -> Path:
     root = _complete_model_description(entries.pop("modelDescription.xml"), src)
     spec: SlaveSpec = importlib.import_module(src.module).SLAVE
     entries[REQUIREMENTS_ENTRY] = _requirements(src, spec, used).encode()
-    root.set("description", f"{root.get('description')}. {requirement_summary(spec)}")
+    root.set("description", f"{root.get('description')}. {_requirement_summary(spec)}")
     entries[SOURCE_HASH_ENTRY] = (source_hash(src) + "\n").encode()
     entries[PYTHON_PATHS_ENTRY] = _site_paths().encode()
     # The GUID names the content: hash everything with the GUID left blank.
