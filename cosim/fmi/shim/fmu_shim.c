@@ -266,18 +266,34 @@ static void wrap_logger(fmi2ComponentEnvironment env, fmi2String instance, fmi2S
     w->host.logger(w->host.componentEnvironment, instance, status, category, escaped);
 }
 
-/* The shim's own message, printf-formatted here. */
-static void say(Wrap *w, fmi2Status status, const char *format, ...)
+/* A message of the shim's own to the host's logger, printf-formatted here. */
+static void vtell(const fmi2CallbackFunctions *host, fmi2String instance, fmi2Status status,
+                  const char *format, va_list args)
 {
     char text[1024], escaped[2048];
+    vsnprintf(text, sizeof text, format, args);
+    escape_percent(text, escaped, sizeof escaped);
+    if (host->logger != NULL)
+        host->logger(host->componentEnvironment, instance, status,
+                     status >= fmi2Error ? "logStatusError" : "logStatusWarning", escaped);
+}
+
+/* The same before an instance exists (fmi2Instantiate refusing). */
+static void tell(const fmi2CallbackFunctions *host, fmi2String instance, fmi2Status status,
+                 const char *format, ...)
+{
     va_list args;
     va_start(args, format);
-    vsnprintf(text, sizeof text, format, args);
+    vtell(host, instance, status, format, args);
     va_end(args);
-    escape_percent(text, escaped, sizeof escaped);
-    if (w->host.logger != NULL)
-        w->host.logger(w->host.componentEnvironment, w->name, status,
-                       status >= fmi2Error ? "logStatusError" : "logStatusWarning", escaped);
+}
+
+static void say(Wrap *w, fmi2Status status, const char *format, ...)
+{
+    va_list args;
+    va_start(args, format);
+    vtell(&w->host, w->name, status, format, args);
+    va_end(args);
 }
 
 /* The status a call returns: fmi2Error if the slave logged an error during it. */
@@ -312,28 +328,20 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid,
     char expected[128];
     read_guid(resources, expected, sizeof expected);
     if (expected[0] != '\0' && (guid == NULL || strcmp(guid, expected) != 0)) {
-        char text[512], escaped[1024];
-        snprintf(text, sizeof text, "fmi2Instantiate: GUID %s is not this FMU's, %s",
-                 guid != NULL ? guid : "(null)", expected);
-        escape_percent(text, escaped, sizeof escaped);
-        if (functions->logger != NULL)
-            functions->logger(functions->componentEnvironment, name, fmi2Error, "logStatusError",
-                              escaped);
+        tell(functions, name, fmi2Error, "fmi2Instantiate: GUID %s is not this FMU's, %s",
+             guid != NULL ? guid : "(null)", expected);
         return NULL;
     }
     if (type != fmi2CoSimulation) {
-        if (functions->logger != NULL)
-            functions->logger(functions->componentEnvironment, name, fmi2Error, "logStatusError",
-                              "fmi2Instantiate: this FMU supports co-simulation only "
-                              "(fmi2CoSimulation), not model exchange");
+        tell(functions, name, fmi2Error, "fmi2Instantiate: this FMU supports co-simulation "
+                                         "only (fmi2CoSimulation), not model exchange");
         return NULL;
     }
     /* pythonfmu's binary allocates its instance through them (cppfmu's Memory). */
     if (functions->allocateMemory == NULL || functions->freeMemory == NULL) {
-        if (functions->logger != NULL)
-            functions->logger(functions->componentEnvironment, name, fmi2Error, "logStatusError",
-                              "fmi2Instantiate: this FMU needs the host's allocateMemory and "
-                              "freeMemory (canNotUseMemoryManagementFunctions is false)");
+        tell(functions, name, fmi2Error, "fmi2Instantiate: this FMU needs the host's "
+                                         "allocateMemory and freeMemory "
+                                         "(canNotUseMemoryManagementFunctions is false)");
         return NULL;
     }
     pthread_mutex_lock(&load_lock);
