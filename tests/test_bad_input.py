@@ -19,6 +19,7 @@ from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Slave
 
 from cosim.config import RunConfig
+from cosim.fmi.build import FMU_NAMES
 from cosim.fmi.instance import FmuError
 from cosim.master import run_cosimulation
 from plant.rov import RovModel, RovParameters
@@ -146,7 +147,7 @@ def test_calls_out_of_order_and_bad_references(fmu_dir, logged, fmu):
     s.terminate()
 
 
-FMUS = ["Regulator", "PidRegulator", "InverseDynamics", "RovPlant", "Task"]
+FMUS = list(FMU_NAMES)
 
 
 @pytest.mark.parametrize("fmu", FMUS)

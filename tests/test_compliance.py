@@ -12,10 +12,17 @@ from pathlib import Path
 import pytest
 from fmpy import read_model_description
 
-from cosim.fmi.build import ROOT, SOURCE_HASH_ENTRY, SOURCES, build_fmu, fmu_is_current
+from cosim.fmi.build import (
+    FMU_NAMES,
+    ROOT,
+    SOURCE_HASH_ENTRY,
+    SOURCES,
+    build_fmu,
+    fmu_is_current,
+)
 from cosim.fmi.validate import validate_fmu_file
 
-FMUS = ["Regulator", "PidRegulator", "InverseDynamics", "RovPlant", "Task"]
+FMUS = list(FMU_NAMES)
 
 
 @pytest.mark.parametrize("name", FMUS)

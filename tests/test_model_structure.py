@@ -16,10 +16,10 @@ from fmpy.fmi1 import FMICallException
 from fmpy_driver import open_slave
 
 from cosim.config import RunConfig
-from cosim.fmi.build import DEFAULT_EXPERIMENT, SOURCES
+from cosim.fmi.build import DEFAULT_EXPERIMENT, FMU_NAMES, SOURCES
 from paramspec import specs
 
-FMUS = ["Regulator", "PidRegulator", "InverseDynamics", "RovPlant", "Task"]
+FMUS = list(FMU_NAMES)
 ROOT = Path(__file__).resolve().parent.parent
 
 #: An unsaturated operating point for each FMU's inputs (SI units), reached after a few
