@@ -9,8 +9,10 @@ from __future__ import annotations
 
 import abc
 import copy
+import json
 import math
 import operator
+import os
 import pickle
 import sys
 from pathlib import Path
@@ -26,16 +28,25 @@ __all__ = ["AccessTables", "check_step", "register_parameters", "register_signal
 
 
 def _add_build_site_packages() -> None:
-    """Append the build interpreter's site-packages (numpy, scipy) to ``sys.path``.
+    """Append the build interpreter's site-packages to ``sys.path`` when it is the one
+    running this FMU (a C host that loaded its libpython, or the build venv itself).
 
-    A C host's embedded interpreter knows only its standard library; appended last, these
-    folders never shadow what a Python host already provides.
+    Another interpreter (Debian's python3, another version) keeps its own packages: the
+    build's compiled ones would not load in it. Appended last, these folders never shadow
+    what a Python host already provides.
     """
-    listing = Path(__file__).resolve().parent.parent / "python_paths.txt"
-    if listing.is_file():
-        for line in listing.read_text().splitlines():
-            if line and line not in sys.path:
-                sys.path.append(line)
+    # The folder the top-level package sits in: the FMU's resources/ (in an FMU this
+    # module is <bundle>.paramspec.slave_support).
+    listing = Path(__file__).resolve().parents[__name__.count(".")] / "python_paths.txt"
+    if not listing.is_file():
+        return
+    head, *folders = listing.read_text().splitlines()
+    build = json.loads(head)
+    same = (tuple(build["version"]) == sys.version_info[:2]
+            and os.path.realpath(build["base_prefix"]) == os.path.realpath(sys.base_prefix))
+    for line in folders if same else ():
+        if line and line not in sys.path:
+            sys.path.append(line)
 
 
 _add_build_site_packages()
@@ -253,12 +264,19 @@ def check_step(step_size: float, T_delta: float) -> int | str:
     return n
 
 
+def running_python() -> str:
+    """Which Python runs the FMU, and how to give it another: for a missing package."""
+    return (f"The FMU runs on Python {sys.version.split()[0]} at {sys.base_prefix}: install "
+            "the package for it, or run the FMU on a Python that has it (in a host that is "
+            "not Python, name its executable in the environment variable ROV_FMU_PYTHON)")
+
+
 def log_error(slave: Fmi2Slave, message: str) -> None:
     """Queue ``message`` at fmi2Error level in the FMU log."""
     slave.log(message, Fmi2Status.error)
 
 
-__all__ += ["ParameterError", "fast_access", "log_error", "params_from"]
+__all__ += ["ParameterError", "fast_access", "log_error", "params_from", "running_python"]
 
 
 def regulator_adapter(law_cls: type, spec: SlaveSpec):

@@ -67,6 +67,8 @@ class RovPlant(Fmi2Slave):
             self._model = RovModel(params_from(self, RovParameters))
         except (ParameterError, TetherSolveError) as exc:
             self._failed = str(exc)
+            if isinstance(exc.__cause__, ImportError):
+                self._failed += f". {support.running_python()}"
             log_error(self, self._failed)
             return
         self._initialized = True

@@ -109,9 +109,16 @@ def solve_tether(
     Raises
     ------
     TetherSolveError
-        If the shooting does not converge.
+        If the shooting does not converge, or scipy, which it runs on, cannot be
+        imported (the error's cause is then the ImportError).
     """
-    from scipy.optimize import root
+    try:
+        import scipy.integrate  # noqa: F401  (_shoot's solve_ivp)
+        from scipy.optimize import root
+    except ImportError as exc:
+        raise TetherSolveError(
+            f"a heavy tether (w_c = {cfg.w_c:g} N/m) is solved by shooting, which needs "
+            f"scipy, and this Python cannot import it ({exc})") from exc
 
     rhs = _rhs_factory(cfg)
     if guess is None:

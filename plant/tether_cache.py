@@ -36,9 +36,14 @@ from plant.tether import TetherConfig, TetherTable
 
 __all__ = ["CODE_VERSION", "cache_dir", "cached_table", "entry_path", "load", "store"]
 
-#: Hash of the sources that compute a table.
-CODE_VERSION = hashlib.sha256(
-    b"".join(Path(m.__file__).read_bytes() for m in (tether, numerics))).hexdigest()[:16]
+#: In an FMU this module is ``<bundle>.plant.tether_cache`` (cosim.fmi.build moves the
+#: FMU's imports under its own package): the bundle's prefix, "" in the source tree.
+_BUNDLE = __name__.removesuffix("plant.tether_cache")
+#: Hash of the sources that compute a table, as they are in the source tree: an FMU and
+#: the source tree share entries.
+CODE_VERSION = hashlib.sha256(b"".join(
+    Path(m.__file__).read_bytes().replace(f"from {_BUNDLE}".encode(), b"from ")
+    for m in (tether, numerics))).hexdigest()[:16]
 _ENV = "ROV_LFM_CACHE_DIR"
 
 

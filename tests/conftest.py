@@ -71,6 +71,14 @@ def fmu_dir(tmp_path_factory) -> Path:
 
 
 @pytest.fixture(scope="session")
+def host_binary(tmp_path_factory) -> Path:
+    """The test C host (tests/c_host/cosim_host.c), compiled once per session."""
+    from c_hosts import compile_host
+
+    return compile_host(tmp_path_factory.mktemp("c_host"))
+
+
+@pytest.fixture(scope="session")
 def regulator_fmu(fmu_dir) -> Path:
     return fmu_dir / "Regulator.fmu"
 

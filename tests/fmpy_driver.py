@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import shutil
+import zipfile
 from contextlib import contextmanager
+from pathlib import Path
 
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave, defaultCallbacks, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
@@ -42,3 +44,14 @@ def open_slave(path, name="instance", parameters=None, start=0.0, messages=None)
     finally:
         slave.freeInstance()
         shutil.rmtree(folder, ignore_errors=True)
+
+
+def fmu_variant(src: Path, dest: Path, drop=(), add=None) -> Path:
+    """A copy of the FMU ``src`` without the members ``drop`` and with ``add`` (name -> bytes)."""
+    with zipfile.ZipFile(src) as zin, zipfile.ZipFile(dest, "w", zipfile.ZIP_DEFLATED) as zout:
+        for info in zin.infolist():
+            if not any(info.filename.startswith(d) for d in drop):
+                zout.writestr(info, zin.read(info))
+        for name, data in (add or {}).items():
+            zout.writestr(name, data)
+    return dest

@@ -2,58 +2,52 @@
 
 from __future__ import annotations
 
-import shutil
 import subprocess
-from pathlib import Path
 
-import fmpy
 import numpy as np
-import pytest
-from fmpy import extract, read_model_description
+from c_hosts import ClosedLoop, environment, read_csv
 
 from cosim.config import RunConfig
 from cosim.master import run_cosimulation
 from task.signals import Task
 
-HOST = Path(__file__).parent / "c_host" / "cosim_host.c"
-
-
-@pytest.fixture(scope="module")
-def host_binary(tmp_path_factory):
-    cc = shutil.which("gcc") or shutil.which("cc")
-    if cc is None:
-        pytest.fail("gcc is needed for the C host test (.ci/run installs it)")
-    exe = tmp_path_factory.mktemp("c_host") / "cosim_host"
-    include = Path(fmpy.__file__).parent / "c-code"
-    subprocess.run([cc, "-O2", "-Wall", f"-I{include}", "-o", str(exe), str(HOST), "-ldl", "-lm"],
-                   check=True)
-    return exe
-
 
 def test_closed_loop_in_a_c_host_matches_the_fmpy_master(host_binary, regulator_fmu, plant_fmu,
                                                          tmp_path):
-    reg_md, pl_md = read_model_description(str(regulator_fmu)), read_model_description(str(plant_fmu))
-    rv = {v.name: v.valueReference for v in reg_md.modelVariables}
-    pv = {v.name: v.valueReference for v in pl_md.modelVariables}
-    reg_dir, pl_dir = extract(str(regulator_fmu)), extract(str(plant_fmu))
+    loop = ClosedLoop(regulator_fmu, plant_fmu, tmp_path)
     out = tmp_path / "c_host.csv"
-    try:
-        proc = subprocess.run(
-            ["env", "-i", "PATH=/usr/bin:/bin", str(host_binary),
-             reg_dir, reg_md.coSimulation.modelIdentifier, pl_dir,
-             pl_md.coSimulation.modelIdentifier, str(rv["y_g"]), str(rv["y"]), str(rv["u"]),
-             str(pv["u"]), str(pv["y"]), "10", "0.001", str(out)],
-            capture_output=True, text=True, timeout=300,
-        )
-    finally:
-        shutil.rmtree(reg_dir, ignore_errors=True)
-        shutil.rmtree(pl_dir, ignore_errors=True)
+    proc = subprocess.run([*environment(), str(host_binary), *loop.args(10.0, out)],
+                          capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr
-    c = np.loadtxt(out, delimiter=",", skiprows=1)
+    c = read_csv(out)
     ours = run_cosimulation(regulator_fmu, plant_fmu,
                             RunConfig(task=Task.paper("step"), duration=10.0), progress=False)
-    assert len(c) == ours.n == 10001
-    assert np.max(np.abs(c[:, 0] - ours.time)) == 0.0
-    assert np.max(np.abs(c[:, 1] - ours["y"])) <= 1e-9
-    assert np.max(np.abs(c[:, 2] - ours["u"])) <= 1e-9
+    assert len(c["time"]) == ours.n == 10001
+    assert np.max(np.abs(c["time"] - ours.time)) == 0.0
+    # The same Python code on the same interpreter, the same doubles in the same order.
+    assert np.array_equal(c["y"], ours["y"]) and np.array_equal(c["u"], ours["u"])
     assert ours["y"][-1] > -8.0  # the loop did move the vehicle toward -7.5 m
+
+
+def test_an_fmu_freed_unloaded_and_loaded_again_runs_again(host_binary, regulator_fmu,
+                                                           plant_fmu, tmp_path):
+    """Three runs in one process, each loading both FMUs with dlopen and freeing and
+    unloading them at its end, the plant with a heavy tether and no tether cache, so each
+    run imports scipy and numpy (pythonfmu's binary alone finalized the interpreter on
+    unload; numpy then fails in the next: 'cannot load module more than once per
+    process')."""
+    loop = ClosedLoop(regulator_fmu, plant_fmu, tmp_path)
+    w_c = next(v.valueReference for v in loop.md[1].modelVariables if v.name == "w_c")
+    out = tmp_path / "run.csv"
+    proc = subprocess.run([*environment(ROV_LFM_CACHE_DIR="", COSIM_HOST_SET_plant=f"{w_c}=2"),
+                           str(host_binary), *loop.args(2.0, out, runs=3)],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    first = out.read_bytes()
+    assert len(first.splitlines()) == 2002
+    assert (tmp_path / "run.csv.1").read_bytes() == first
+    assert (tmp_path / "run.csv.2").read_bytes() == first
+    ours = run_cosimulation(regulator_fmu, plant_fmu,
+                            RunConfig(task=Task.paper("step"), duration=2.0,
+                                      plant_parameters={"w_c": 2.0}), progress=False)
+    assert np.array_equal(read_csv(out)["y"], ours["y"])  # the heavy tether did act

@@ -18,6 +18,7 @@ from cosim.fmi.build import (
     SOURCE_HASH_ENTRY,
     SOURCES,
     build_fmu,
+    bundle_name,
     fmu_is_current,
 )
 from cosim.fmi.validate import validate_fmu_file
@@ -51,8 +52,8 @@ def test_model_description_is_complete(fmu_dir, name):
     assert md.guid.startswith("{") and md.generationDateAndTime is None
 
 
-#: The top-level packages each FMU bundles under resources/ (its slave script aside;
-#: pythonfmu's builder adds its own package to every FMU).
+#: The packages each FMU bundles under its private package resources/<bundle>/ (its slave
+#: script aside; pythonfmu's builder adds its own package to every FMU).
 BUNDLES = {
     "Regulator": {"regulator", "paramspec"},
     "PidRegulator": {"regulator", "paramspec"},
@@ -62,28 +63,51 @@ BUNDLES = {
 }
 
 
+def _modules(fmu: Path) -> tuple[str, set[str]]:
+    """The FMU's private package and the .py files under it, relative to it."""
+    with zipfile.ZipFile(fmu) as z:
+        names = z.namelist()
+    tops = {n.split("/")[1] for n in names if n.startswith("resources/") and n.count("/") >= 2}
+    assert len(tops) == 1, tops  # one private package; nothing else in a folder
+    (bundle,) = tops
+    return bundle, {n.split("/", 2)[2] for n in names
+                    if n.startswith(f"resources/{bundle}/") and n.endswith(".py")}
+
+
 @pytest.mark.parametrize("name", FMUS)
 def test_each_fmu_bundles_only_its_own_packages(fmu_dir, name):
-    with zipfile.ZipFile(fmu_dir / f"{name}.fmu") as z:
-        packages = {n.split("/")[1] for n in z.namelist()
-                    if n.startswith("resources/") and n.count("/") >= 2}
+    bundle, modules = _modules(fmu_dir / f"{name}.fmu")
+    assert bundle == bundle_name(SOURCES[name]) and bundle.startswith("rovfmu_")
+    packages = {m.split("/")[0] for m in modules if "/" in m}
     assert packages == BUNDLES[name] | {"pythonfmu"}
     assert "cosim" not in packages  # the master, the CLI, fmpy's side: never in an FMU
+
+
+def test_each_fmu_has_its_own_module_names(fmu_dir):
+    """Two FMUs never share a module name: not even Regulator and PidRegulator, built
+    from the same packages (Python keeps one module per name in a process)."""
+    names = {}
+    for name in FMUS:
+        with zipfile.ZipFile(fmu_dir / f"{name}.fmu") as z:
+            names[name] = (_modules(fmu_dir / f"{name}.fmu")[0],
+                           z.read("resources/slavemodule.txt").decode().strip())
+    assert len({b for b, _ in names.values()}) == len({m for _, m in names.values()}) == len(FMUS)
+    for name, (bundle, module) in names.items():
+        assert module == f"{SOURCES[name].script.stem}_{bundle.removeprefix('rovfmu_')}"
 
 
 @pytest.mark.parametrize("name", FMUS)
 def test_each_fmu_ships_only_the_modules_it_runs(fmu_dir, name):
     """pythonfmu's builder, CSV builder, deploy and command line, and our modules the
     slave never imports (the other regulators' adapters, say), stay out."""
+    _, modules = _modules(fmu_dir / f"{name}.fmu")
+    assert {m for m in modules if m.startswith("pythonfmu/")} == {
+        f"pythonfmu/{m}.py" for m in ("__init__", "_version", "default_experiment",
+                                      "enums", "fmi2slave", "logmsg", "variables")}
     with zipfile.ZipFile(fmu_dir / f"{name}.fmu") as z:
-        modules = {n for n in z.namelist() if n.endswith(".py")}
-    assert {n for n in modules if n.startswith("resources/pythonfmu/")} == {
-        f"resources/pythonfmu/{m}.py" for m in ("__init__", "_version", "default_experiment",
-                                                "enums", "fmi2slave", "logmsg", "variables")}
-    script = SOURCES[name].script
-    assert f"resources/{script.name}" in modules
-    ours = {n.split("/", 1)[1] for n in modules
-            if n.split("/")[1] in BUNDLES[name] and n.count("/") >= 2}
+        module = z.read("resources/slavemodule.txt").decode().strip()
+        assert f"resources/{module}.py" in z.namelist()
+    ours = {m for m in modules if m.split("/")[0] in BUNDLES[name]}
     for other in SOURCES.values():  # no slave script in a package: the top-level one runs
         assert other.script.relative_to(ROOT).as_posix() not in ours
     if name == "Regulator":
@@ -190,8 +214,10 @@ def test_each_fmu_declares_what_it_needs_to_run(fmu_dir, name):
     md = read_model_description(str(fmu_dir / f"{name}.fmu"))
     with zipfile.ZipFile(fmu_dir / f"{name}.fmu") as z:
         lines = z.read("resources/REQUIREMENTS.txt").decode().splitlines()
-    python = f"CPython {sys.version_info.major}.{sys.version_info.minor}"
-    assert lines[1].startswith(f"python: {python} with a shared libpython")
+    python = "CPython 3.10, 3.11, 3.12, 3.13"  # tests/test_portability.py runs each
+    assert lines[1] == (f"python: {python} with a shared libpython (built on "
+                        f"{sys.version_info.major}.{sys.version_info.minor}; in a host that is "
+                        "not Python, the environment variable ROV_FMU_PYTHON names the one to use)")
     assert md.description.endswith(f"Needs {python} and "
                                    + ("scipy (only for a heavy tether, w_c > 0, whose shallow "
                                       "nodes are shot)" if name == "RovPlant" else
@@ -213,3 +239,36 @@ def test_a_slave_importing_an_undeclared_package_is_not_built():
     with pytest.raises(BuildError, match=r"imports \['numpy'\], which "
                                          r"regulator.slave_regulator.SLAVE.requires does not"):
         _requirements(src, spec, {numpy.resolve()})
+
+
+def test_the_private_package_rewrites_every_import_of_a_bundled_package():
+    from cosim.fmi.build import BuildError, _prefix_imports
+
+    code = ("from plant.rov import RovModel\nimport math\nfrom scipy import optimize\n"
+            "def f():\n    from paramspec import (param,\n        specs)\n"
+            "    from .local import x\n")
+    assert _prefix_imports(code, {"plant", "paramspec"}, "rovfmu_0", "m.py") == (
+        "from rovfmu_0.plant.rov import RovModel\nimport math\nfrom scipy import optimize\n"
+        "def f():\n    from rovfmu_0.paramspec import (param,\n        specs)\n"
+        "    from .local import x\n")
+    # Forms the rewrite cannot move: refused at build time, not left to fail in a host.
+    for bad, why in (("import plant.rov\n", "'import plant.rov' of a bundled package"),
+                     ("import importlib\nimportlib.import_module('plant')\n", "dynamic import"),
+                     ("from  plant import rov\n", "write the import as 'from plant import")):
+        with pytest.raises(BuildError, match=re.escape(why)):
+            _prefix_imports(bad, {"plant"}, "rovfmu_0", "m.py")
+
+
+def test_an_fmus_tether_tables_share_the_source_trees_cache_entries(plant_fmu, tmp_path):
+    """The key hashes the table's code as the source tree has it: the FMU's copy differs
+    only by the private package in its imports, which the key leaves out."""
+    from fmpy import extract
+
+    from plant.tether_cache import CODE_VERSION
+
+    resources = Path(extract(str(plant_fmu), str(tmp_path / "plant"))) / "resources"
+    module = f"{bundle_name(SOURCES['RovPlant'])}.plant.tether_cache"
+    out = subprocess.run([sys.executable, "-c", f"import {module} as c; print(c.CODE_VERSION)"],
+                         cwd=resources, capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == CODE_VERSION
+    assert b"from rovfmu_" in (resources / module.replace(".", "/")).with_name("tether.py").read_bytes()

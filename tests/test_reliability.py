@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from cli_lines import PROGRESS
+from fmpy_driver import fmu_variant
 
 
 def _env(tmp_path: Path) -> dict[str, str]:
@@ -226,22 +227,11 @@ def test_other_commands_refuse_their_bad_input_in_one_line(tmp_path, fmu_dir):
     assert val.stdout.startswith("FAIL")
 
 
-def _variant(src: Path, dest: Path, drop=(), add=None) -> Path:
-    """A copy of the FMU ``src`` without the members ``drop`` and with ``add`` (name -> bytes)."""
-    with zipfile.ZipFile(src) as zin, zipfile.ZipFile(dest, "w", zipfile.ZIP_DEFLATED) as zout:
-        for info in zin.infolist():
-            if not any(info.filename.startswith(d) for d in drop):
-                zout.writestr(info, zin.read(info))
-        for name, data in (add or {}).items():
-            zout.writestr(name, data)
-    return dest
-
-
 def test_fmus_without_a_usable_binary_are_one_line(tmp_path, fmu_dir, plant_fmu):
     reg = fmu_dir / "Regulator.fmu"
     so = "binaries/linux64/Regulator.so"
-    no_bin = _variant(reg, tmp_path / "nobin.fmu", drop=["binaries/"])
-    garbage = _variant(reg, tmp_path / "garbage.fmu", drop=[so], add={so: b"not an ELF file"})
+    no_bin = fmu_variant(reg, tmp_path / "nobin.fmu", drop=["binaries/"])
+    garbage = fmu_variant(reg, tmp_path / "garbage.fmu", drop=[so], add={so: b"not an ELF file"})
     for fmu in (no_bin, garbage):
         out = _cosim("run", "--scenario", "step", "--duration", "0.01", "--no-plot", "--out",
                      str(tmp_path / "o"), "--regulator", str(fmu), "--plant", str(plant_fmu))
@@ -249,7 +239,7 @@ def test_fmus_without_a_usable_binary_are_one_line(tmp_path, fmu_dir, plant_fmu)
 
 
 def test_an_oversized_archive_is_refused_before_extraction(tmp_path, fmu_dir, plant_fmu):
-    big = _variant(fmu_dir / "Regulator.fmu", tmp_path / "big.fmu",
+    big = fmu_variant(fmu_dir / "Regulator.fmu", tmp_path / "big.fmu",
                    add={"resources/zeros.bin": bytes(3 * 2**20)})
     env = {**_env(tmp_path), "ROV_COSIM_MAX_FMU_MB": "2"}
     out = _cosim("run", "--scenario", "step", "--duration", "0.01", "--no-plot", "--out",

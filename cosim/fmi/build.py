@@ -12,9 +12,11 @@ entries, so that building twice from the same sources gives byte-identical files
 
 from __future__ import annotations
 
+import ast
 import hashlib
 import importlib
 import io
+import json
 import os
 import shutil
 import site
@@ -34,13 +36,14 @@ from cosim.errors import BuildError
 from paramspec import SlaveSpec, specs
 
 __all__ = [
-    "FMU_NAMES", "BuildError", "FmuSource", "build_all", "build_fmu", "compile_shim",
+    "FMU_NAMES", "BuildError", "FmuSource", "build_all", "build_fmu", "bundle_name", "compile_shim",
     "fmu_is_current", "source_hash",
 ]
 
 ROOT = Path(__file__).resolve().parents[2]
 SHIM_SOURCE = Path(__file__).resolve().parent / "shim" / "fmu_shim.c"
-#: Inside the archive: site-packages folders of the build interpreter, for C hosts.
+#: Inside the archive: the build interpreter (version, prefix) and its site-packages
+#: folders, which the slave adds only when that interpreter is the one running it.
 PYTHON_PATHS_ENTRY = "resources/python_paths.txt"
 #: Inside the archive: the hash of the sources it was built from.
 SOURCE_HASH_ENTRY = "resources/source_hash.txt"
@@ -240,12 +243,24 @@ def _libpython() -> Path:
     return lib
 
 
+#: The CPython versions the FMUs are tested on in a C host (tests/test_portability.py):
+#: pythonfmu 0.7's binary uses 45 functions of the C API, all in each of them.
+PYTHON_VERSIONS = ((3, 11), (3, 13), (3, 12), (3, 10))
+
+
+def _sonames() -> list[str]:
+    """The libpythons a C host's shim looks for, the build interpreter's version first."""
+    mine = sys.version_info[:2]
+    ordered = [mine, *(v for v in PYTHON_VERSIONS if v != mine)]
+    return [f"libpython{a}.{b}.so.1.0" for a, b in ordered]
+
+
 def compile_shim(model_identifier: str, dest: Path) -> None:
     """Compile the FMI shim (cosim/fmi/shim/fmu_shim.c) for ``model_identifier`` into ``dest``.
 
     The shim is the FMU's binary; it forwards to pythonfmu's binary, renamed
     ``<model_identifier>_pythonfmu.so``, and records this interpreter's libpython and
-    home for hosts that are not Python programs.
+    home, and the other libpythons to look for, for hosts that are not Python programs.
     """
     import fmpy
 
@@ -256,6 +271,7 @@ def compile_shim(model_identifier: str, dest: Path) -> None:
     cmd = [
         cc, "-shared", "-fPIC", "-O2", "-Wall", "-std=gnu11", f"-I{include}",
         f'-DSHIM_LIBPYTHON="{_libpython()}"', f'-DSHIM_PYTHONHOME="{sys.base_prefix}"',
+        f'-DSHIM_SONAMES="{":".join(_sonames())}"',
         f'-DSHIM_INNER="{model_identifier}_pythonfmu.so"',
         "-o", str(dest), str(SHIM_SOURCE), "-lpthread", "-ldl", "-lm",
     ]
@@ -304,15 +320,16 @@ def _requirements(src: FmuSource, spec: SlaveSpec, used: set[Path]) -> str:
         raise BuildError(f"{src.name}: its slave imports {sorted(missing)}, which "
                          f"{src.module}.SLAVE.requires does not declare")
     lines = [f"# What {src.name}.fmu needs to run (rov-lfm-cosim {_version()}).",
-             f"python: {_PYTHON} with a shared libpython (the version it was built and "
-             "tested with)"]
+             f"python: {_PYTHON} with a shared libpython (built on "
+             f"{sys.version_info.major}.{sys.version_info.minor}; in a host that is not "
+             "Python, the environment variable ROV_FMU_PYTHON names the one to use)"]
     lines += [f"package: {p}" for p in _packages(spec)]
     if not spec.requires:
         lines.append("packages: none beyond the standard library")
     return "\n".join(lines) + "\n"
 
 
-_PYTHON = f"CPython {sys.version_info.major}.{sys.version_info.minor}"
+_PYTHON = "CPython " + ", ".join(f"{a}.{b}" for a, b in sorted(PYTHON_VERSIONS))
 
 
 def _packages(spec: SlaveSpec) -> list[str]:
@@ -342,12 +359,112 @@ def _lean(entries: dict[str, bytes], src: FmuSource, used: set[Path]) -> dict[st
     return kept
 
 
+def bundle_name(src: FmuSource) -> str:
+    """The private package the FMU's modules live under, unique to its sources.
+
+    Every FMU's ``regulator``, ``plant``, ``paramspec`` and ``pythonfmu`` move under it,
+    and its slave module is named after it, so that FMUs from different builds in one
+    process never share a module (Python keeps one module per name per process).
+    """
+    # The name too: Regulator and PidRegulator are built from the same packages but
+    # bundle different modules of them.
+    return "rovfmu_" + hashlib.sha256(f"{src.name}\0{source_hash(src)}".encode()).hexdigest()[:16]
+
+
+def _prefix_imports(code: str, names: set[str], prefix: str, where: str) -> str:
+    """``code`` with every absolute import of a package in ``names`` moved under ``prefix``.
+
+    Raises BuildError for an ``import pkg`` without ``as`` (it would bind ``prefix``
+    instead of ``pkg``) and for a dynamic import of a bundled package.
+    """
+    tree = ast.parse(code)
+    lines = code.splitlines(keepends=True)
+    edits: list[tuple[int, int, str, str]] = []  # line, column, old, new
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom) and node.level == 0:
+            if node.module.split(".")[0] in names:
+                edits.append((node.lineno, node.col_offset, f"from {node.module}",
+                              f"from {prefix}.{node.module}"))
+        elif isinstance(node, ast.Import):
+            for alias in node.names:
+                if alias.name.split(".")[0] in names:
+                    raise BuildError(f"{where}:{node.lineno}: 'import {alias.name}' of a bundled "
+                                     f"package: write 'from {alias.name} import ...'")
+        elif (isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute | ast.Name)
+              and getattr(node.func, "attr", getattr(node.func, "id", "")) in
+              ("import_module", "__import__")):
+            raise BuildError(f"{where}:{node.lineno}: a dynamic import cannot be bundled (its "
+                             "target could not be moved under the FMU's private package)")
+    for line, col, old, new in sorted(edits, reverse=True):
+        text = lines[line - 1]
+        head, tail = text[:col], text[col:]
+        if not tail.startswith(old):  # "from  x" spelt otherwise: keep to the plain form
+            raise BuildError(f"{where}:{line}: write the import as '{old} import ...'")
+        lines[line - 1] = head + new + tail[len(old):]
+    return "".join(lines)
+
+
+def _isolate(entries: dict[str, bytes], src: FmuSource, prefix: str) -> dict[str, bytes]:
+    """The FMU's modules under ``prefix`` (:func:`bundle_name`), the slave module renamed
+    after it."""
+    script = src.script.stem
+    bundled = {pkg.name for pkg in src.packages} | {"pythonfmu"}
+    out = {}
+    for name, data in entries.items():
+        parts = name.split("/")
+        if parts[0] == "resources" and len(parts) >= 3 and parts[1] in bundled:
+            if name.endswith(".py"):
+                data = _prefix_imports(data.decode(), bundled, prefix, name).encode()
+            name = "/".join(["resources", prefix, *parts[1:]])
+        out[name] = data
+    code = out.pop(f"resources/{script}.py").decode()
+    module = f"{script}_{prefix.removeprefix('rovfmu_')}"
+    out[f"resources/{module}.py"] = _prefix_imports(code, bundled, prefix, script).encode()
+    out["resources/slavemodule.txt"] = module.encode()
+    out[f"resources/{prefix}/__init__.py"] = (
+        f'"""{src.name}.fmu\'s own modules, under a name no other build shares."""\n').encode()
+    return out
+
+
+def _check_isolated(entries: dict[str, bytes], src: FmuSource, prefix: str) -> None:
+    """Import the finished FMU's slave as pythonfmu's binary does, from its resources
+    alone (no site hooks, site-packages last); BuildError if a module it loads from the
+    archive is not under its private package ``prefix``."""
+    with tempfile.TemporaryDirectory(prefix="rovfmu_check_") as tmp:
+        for name, data in entries.items():
+            if name.startswith("resources/"):
+                dest = Path(tmp, name)
+                dest.parent.mkdir(parents=True, exist_ok=True)
+                dest.write_bytes(data)
+        resources = Path(tmp, "resources")
+        module = (resources / "slavemodule.txt").read_text().strip()
+        code = ("import importlib, json, sys; importlib.import_module(sys.argv[1]); "
+                "print(json.dumps({n: getattr(m, '__file__', None) for n, m in "
+                "list(sys.modules.items())}))")
+        env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+        env["PYTHONPATH"] = os.pathsep.join([str(resources), *_site_dirs()])
+        out = subprocess.run([sys.executable, "-S", "-c", code, module], capture_output=True,
+                             text=True, env=env, cwd=tmp)
+        if out.returncode != 0:
+            raise BuildError(f"{src.name}: the finished FMU's slave does not import:\n"
+                             f"{out.stderr}")
+        root = str(resources.resolve())
+        stray = sorted(n for n, f in json.loads(out.stdout).items()
+                       if f and str(Path(f).resolve()).startswith(root)
+                       and n != module and n.split(".")[0] != prefix)
+    if stray:
+        raise BuildError(f"{src.name}: modules outside {prefix}: {stray}")
+
+
 def _site_dirs() -> list[str]:
     return [p for p in (*site.getsitepackages(), site.getusersitepackages()) if Path(p).is_dir()]
 
 
 def _site_paths() -> str:
-    return "".join(p + "\n" for p in _site_dirs())
+    """``resources/python_paths.txt``: a JSON line naming the build interpreter, then its
+    site-packages folders, one a line."""
+    me = {"version": list(sys.version_info[:2]), "base_prefix": sys.base_prefix}
+    return json.dumps(me) + "\n" + "".join(p + "\n" for p in _site_dirs())
 
 
 def _serialize(root: ET.Element) -> bytes:
@@ -392,7 +509,8 @@ def build_fmu(name: str, dest_dir: Path) -> Path:
                 and not i.filename.startswith("binaries/win64/")
             }
         used = _runtime_files(src)
-        entries = _lean(entries, src, used)
+        bundle = bundle_name(src)
+        entries = _isolate(_lean(entries, src, used), src, bundle)
         # pythonfmu's binary moves aside; the shim takes its name.
         binary = f"binaries/linux64/{name}.so"
         entries[f"binaries/linux64/{name}_pythonfmu.so"] = entries.pop(binary)
@@ -405,6 +523,7 @@ def build_fmu(name: str, dest_dir: Path) -> Path:
     root.set("description", f"{root.get('description')}. {_requirement_summary(spec)}")
     entries[SOURCE_HASH_ENTRY] = (source_hash(src) + "\n").encode()
     entries[PYTHON_PATHS_ENTRY] = _site_paths().encode()
+    _check_isolated(entries, src, bundle)
     # The GUID names the content: hash everything with the GUID left blank.
     root.set("guid", "")
     h = hashlib.sha256(_serialize(root))

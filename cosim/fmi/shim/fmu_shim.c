@@ -7,22 +7,29 @@
  * the instance). This library is the FMU's binary: it forwards every FMI call to the
  * pythonfmu binary bundled beside it and
  *
- *  - in a host without an embedded Python, loads the build interpreter's libpython with
- *    RTLD_GLOBAL and pins the interpreter's home before pythonfmu starts it, so that
- *    Python neither fails on missing symbols nor picks another installation's standard
- *    library from the host's PATH;
+ *  - in a host without an embedded Python, finds one and starts it before pythonfmu's
+ *    binary looks (prepare_python gives the order), with its home pinned to the
+ *    library actually loaded, and never finalizes it: an FMU freed, unloaded and loaded
+ *    again in one process finds its interpreter running (numpy and other extension
+ *    modules cannot be imported into a second interpreter of one process);
+ *  - imports the slave module itself before pythonfmu's binary does, so that a Python
+ *    that cannot run it (a missing package, a version it does not support) gives one
+ *    message naming the Python and what failed, and NULL, instead of pythonfmu's
+ *    fmi2Fatal;
  *  - returns fmi2Error from any call during which the slave logged an fmi2Error message
  *    (that is how the Python adapters report bad parameters, bad inputs and calls out
  *    of order), and refuses further calls after an fmi2Fatal instead of crashing;
  *  - always passes warnings and errors to the host's logger: pythonfmu's binary drops
  *    every message, errors included, unless debug logging is on, so the inner instance
  *    runs with logging on and this shim applies the host's loggingOn to OK-level
- *    messages only.
+ *    messages only; a message without a category gets its status's (logStatusError...).
  *
- * Configuration is compiled in: SHIM_LIBPYTHON, SHIM_PYTHONHOME, SHIM_INNER.
+ * Configuration is compiled in: SHIM_LIBPYTHON and SHIM_PYTHONHOME (the build interpreter),
+ * SHIM_SONAMES (the libpythons to look for, ':'-separated), SHIM_INNER.
  */
 #define _GNU_SOURCE
 #include <ctype.h>
+#include <errno.h>
 #include <dlfcn.h>
 #include <stdint.h>
 #include <math.h>
@@ -31,6 +38,8 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/wait.h>
+#include <unistd.h>
 #include <wchar.h>
 
 #include "fmi2Functions.h"
@@ -91,17 +100,23 @@ static int unlink_live(const void *c)
 
 /* pythonfmu's binary releases its interpreter state from a library destructor, which at
  * process exit runs after that state's static destructor has freed it: a use after free
- * that corrupts the heap. So the shim releases the state itself, while it is intact:
- * in a Python host when the last instance is freed (the library is then closed), in a
- * host where the shim started Python at exit (the interpreter must outlive every FMU
- * sharing it) through an atexit handler. */
+ * that corrupts the heap. So the shim releases the state itself, while it is intact: when
+ * the last instance is freed (the library is then closed), or at exit through an atexit
+ * handler. The interpreter itself is never finalized by pythonfmu's binary: the host or
+ * the shim started it, and it lives as long as the process. */
 static void *inner_lib;
 static int instances;
-static int own_python; /* the shim loaded libpython: a host that is not Python */
 static int exit_hook;
 static char load_error[8192];
 static pthread_mutex_t load_lock = PTHREAD_MUTEX_INITIALIZER;
 static pthread_once_t python_once = PTHREAD_ONCE_INIT;
+
+/* The environment variable that names the Python an FMU runs on in a host that is not
+ * Python: an executable (python3, a venv's python) or a libpython. */
+#define PYTHON_ENV "ROV_FMU_PYTHON"
+static int python_ready;      /* a Python interpreter is running in this process */
+static char python_used[8448]; /* which one, for messages */
+static char python_tried[6144]; /* where the shim looked, when it found none */
 
 /* Every FMI 2.0 co-simulation function, for the X-macro below. */
 #define FMI2_FUNCTIONS(X)                                                                  \
@@ -119,22 +134,235 @@ static pthread_once_t python_once = PTHREAD_ONCE_INIT;
 #define INNER(name) static name##TYPE *p_##name;
 FMI2_FUNCTIONS(INNER)
 
+static void tried(const char *format, ...)
+{
+    size_t n = strlen(python_tried);
+    if (n + 3 >= sizeof python_tried)
+        return;
+    if (n > 0) {
+        strcpy(python_tried + n, "; ");
+        n += 2;
+    }
+    va_list args;
+    va_start(args, format);
+    vsnprintf(python_tried + n, sizeof python_tried - n, format, args);
+    va_end(args);
+}
+
+/* (Not stat(): glibc exports it only since 2.33, newer than pythonfmu's binary needs.) */
+static int is_file(const char *path)
+{
+    FILE *f = fopen(path, "r");
+    if (f != NULL)
+        fclose(f);
+    return f != NULL;
+}
+
+/* The folder above the library whose lib/pythonX.Y holds a standard library. */
+static int find_home(const char *lib, const char *xy, char *home, size_t n)
+{
+    char dir[4096], probe[4300];
+    if (realpath(lib, dir) == NULL)
+        return 0;
+    char *slash;
+    while ((slash = strrchr(dir, '/')) != NULL) {
+        *slash = '\0';
+        snprintf(probe, sizeof probe, "%s/lib/python%s/encodings/__init__.py", dir, xy);
+        if (is_file(probe)) {
+            snprintf(home, n, "%s", dir[0] != '\0' ? dir : "/");
+            return 1;
+        }
+    }
+    return 0;
+}
+
+/* Add each folder of the '\n'-separated list to the running Python as a site directory
+ * (its .pth files processed), in order. */
+static void add_site_dirs(void *py, const char *folders)
+{
+    int (*run)(const char *) = (int (*)(const char *))dlsym(py, "PyRun_SimpleString");
+    static char copy[8192], code[16384];
+    snprintf(copy, sizeof copy, "%s", folders);
+    size_t j = (size_t)snprintf(code, sizeof code, "import site\nfor d in [");
+    for (char *save = NULL, *d = strtok_r(copy, "\n", &save); d != NULL;
+         d = strtok_r(NULL, "\n", &save)) {
+        if (j + 2 * strlen(d) + 8 >= sizeof code)
+            break;
+        code[j++] = '\'';
+        for (; *d != '\0'; d++) {
+            if (*d == '\\' || *d == '\'')
+                code[j++] = '\\';
+            code[j++] = *d;
+        }
+        code[j++] = '\'';
+        code[j++] = ',';
+    }
+    snprintf(code + j, sizeof code - j, "]:\n    site.addsitedir(d)\n");
+    if (run != NULL)
+        run(code);
+}
+
+/* Load the libpython `lib` (a path, or a soname for the dynamic loader; NULL: the one
+ * the process is linked with), pin its home (`home`, or found above the library) and
+ * start it. `why` says where the name came from; `sites` lists folders to add to its
+ * path ('\n'-separated, may be NULL). */
+static int start_python(const char *lib, const char *home, const char *why, const char *sites)
+{
+    void *py = lib != NULL ? dlopen(lib, RTLD_NOW | RTLD_GLOBAL) : dlopen(NULL, RTLD_NOW);
+    if (py == NULL) {
+        tried("%s: %s", why, dlerror()); /* the message names the library */
+        return 0;
+    }
+    int (*is_init)(void) = (int (*)(void))dlsym(py, "Py_IsInitialized");
+    void (*init)(int) = (void (*)(int))dlsym(py, "Py_InitializeEx");
+    void (*set_home)(const wchar_t *) = (void (*)(const wchar_t *))dlsym(py, "Py_SetPythonHome");
+    void *(*save)(void) = (void *(*)(void))dlsym(py, "PyEval_SaveThread");
+    const char *(*version)(void) = (const char *(*)(void))dlsym(py, "Py_GetVersion");
+    int major = 0, minor = 0;
+    if (is_init == NULL || init == NULL || set_home == NULL || save == NULL || version == NULL
+        || sscanf(version(), "%d.%d", &major, &minor) != 2 || major != 3) {
+        tried("%s (%s): not a CPython 3 library", lib != NULL ? lib : "the host", why);
+        dlclose(py);
+        return 0;
+    }
+    char xy[16], found[4096], where[4096];
+    snprintf(xy, sizeof xy, "%d.%d", major, minor);
+    Dl_info info;
+    if (!dladdr((void *)is_init, &info) || info.dli_fname == NULL)
+        info.dli_fname = lib != NULL ? lib : "?";
+    if (realpath(info.dli_fname, where) == NULL)
+        snprintf(where, sizeof where, "%s", info.dli_fname);
+    char probe[4300];
+    snprintf(probe, sizeof probe, "%s/lib/python%s/encodings/__init__.py", home ? home : "", xy);
+    if (home == NULL || !is_file(probe)) {
+        if (!find_home(where, xy, found, sizeof found)) {
+            tried("%s (%s): Python %s with no standard library (lib/python%s) above it",
+                  where, why, xy, xy);
+            dlclose(py);
+            return 0;
+        }
+        home = found;
+    }
+    if (!is_init()) {
+        static wchar_t whome[4096];
+        mbstowcs(whome, home, sizeof whome / sizeof whome[0] - 1);
+        set_home(whome);
+        init(0); /* 0: the host keeps its signal handlers */
+        if (sites != NULL)
+            add_site_dirs(py, sites);
+        save(); /* release the GIL: every later call takes it with PyGILState_Ensure */
+    }
+    char full[32];
+    snprintf(full, sizeof full, "%s", version());
+    full[strcspn(full, " ")] = '\0';
+    snprintf(python_used, sizeof python_used, "Python %s from %s (%s, home %s)", full, where,
+             why, home);
+    python_ready = 1;
+    return 1;
+}
+
+/* Ask the Python executable `exe` for its libpython, home and site folders. */
+static int probe_executable(const char *exe, char *out, size_t n)
+{
+    static const char code[] =
+        "import site, sys, sysconfig as c\n"
+        "d, so = c.get_config_var('LIBDIR') or '', c.get_config_var('INSTSONAME') or ''\n"
+        "import os\n"
+        "print(os.path.join(d, so) if os.path.isfile(os.path.join(d, so)) else so)\n"
+        "print(sys.base_prefix)\n"
+        "print('\\n'.join(p for p in site.getsitepackages() if os.path.isdir(p)))\n";
+    int fd[2];
+    if (access(exe, X_OK) != 0 || pipe(fd) != 0)
+        return 0;
+    pid_t pid = fork();
+    if (pid < 0) {
+        close(fd[0]);
+        close(fd[1]);
+        return 0;
+    }
+    if (pid == 0) {
+        dup2(fd[1], STDOUT_FILENO);
+        close(fd[0]);
+        close(fd[1]);
+        execl(exe, exe, "-c", code, (char *)NULL);
+        _exit(127);
+    }
+    close(fd[1]);
+    size_t j = 0;
+    ssize_t r;
+    while (j + 1 < n && (r = read(fd[0], out + j, n - 1 - j)) > 0)
+        j += (size_t)r;
+    out[j] = '\0';
+    close(fd[0]);
+    int status = 0;
+    while (waitpid(pid, &status, 0) < 0 && errno == EINTR)
+        ;
+    return WIFEXITED(status) && WEXITSTATUS(status) == 0 && strchr(out, '\n') != NULL;
+}
+
+static void start_from_override(const char *value)
+{
+    char why[4200];
+    snprintf(why, sizeof why, "%s=%s", PYTHON_ENV, value);
+    const char *base = strrchr(value, '/') != NULL ? strrchr(value, '/') + 1 : value;
+    if (strncmp(base, "libpython", 9) == 0) {
+        start_python(value, NULL, why, NULL);
+        return;
+    }
+    static char answer[8192];
+    if (!probe_executable(value, answer, sizeof answer)) {
+        tried("%s: not a Python executable that runs (nor a libpython*.so)", why);
+        return;
+    }
+    char *lib = answer, *home = strchr(lib, '\n');
+    *home++ = '\0';
+    char *sites = strchr(home, '\n');
+    if (sites != NULL)
+        *sites++ = '\0';
+    start_python(lib, home, why, sites);
+}
+
+/* The Python an FMU runs on in a host that is not Python: the one named by ROV_FMU_PYTHON
+ * if set (and no other), else the build interpreter, else the libpythons of
+ * SHIM_SONAMES through the dynamic loader, the build's version first. */
 static void prepare_python(void)
 {
-    /* A Python host (fmpy, libcosimpy, ecospy...) already has the interpreter. */
-    if (dlsym(RTLD_DEFAULT, "Py_IsInitialized") != NULL)
+    /* A Python host (fmpy, libcosimpy, ecospy...) or an FMU before: the interpreter runs. */
+    int (*running)(void) = (int (*)(void))dlsym(RTLD_DEFAULT, "Py_IsInitialized");
+    const char *(*version)(void) = (const char *(*)(void))dlsym(RTLD_DEFAULT, "Py_GetVersion");
+    Dl_info info;
+    if (running != NULL && running()) {
+        char where[4096] = "?";
+        if (dladdr((void *)running, &info) && info.dli_fname != NULL
+            && realpath(info.dli_fname, where) == NULL)
+            snprintf(where, sizeof where, "%s", info.dli_fname);
+        char full[32] = "?";
+        if (version != NULL)
+            snprintf(full, sizeof full, "%s", version());
+        full[strcspn(full, " ")] = '\0';
+        snprintf(python_used, sizeof python_used, "Python %s from %s (already running in the "
+                 "process)", full, where);
+        python_ready = 1;
         return;
-    void *py = dlopen(SHIM_LIBPYTHON, RTLD_NOW | RTLD_GLOBAL);
-    if (py == NULL)
-        return; /* reported when the inner library fails to load */
-    own_python = 1;
-    int (*is_init)(void) = (int (*)(void))dlsym(py, "Py_IsInitialized");
-    void (*set_home)(const wchar_t *) = (void (*)(const wchar_t *))dlsym(py, "Py_SetPythonHome");
-    if (is_init != NULL && set_home != NULL && !is_init()) {
-        static wchar_t home[4096];
-        mbstowcs(home, SHIM_PYTHONHOME, sizeof home / sizeof home[0] - 1);
-        set_home(home);
     }
+    /* A host linked with a libpython it has not started: that one, no other beside it. */
+    if (running != NULL) {
+        start_python(NULL, NULL, "linked into the host", NULL);
+        return;
+    }
+    const char *override = getenv(PYTHON_ENV);
+    if (override != NULL && override[0] != '\0') {
+        start_from_override(override);
+        return;
+    }
+    if (start_python(SHIM_LIBPYTHON, SHIM_PYTHONHOME, "the build interpreter", NULL))
+        return;
+    char names[512];
+    snprintf(names, sizeof names, "%s", SHIM_SONAMES);
+    for (char *save = NULL, *so = strtok_r(names, ":", &save); so != NULL;
+         so = strtok_r(NULL, ":", &save))
+        if (start_python(so, NULL, "by the dynamic loader", NULL))
+            return;
 }
 
 static void finalize_inner(void)
@@ -157,6 +385,14 @@ static void load_inner(void)
     Dl_info info;
     char path[4096];
     pthread_once(&python_once, prepare_python);
+    if (!python_ready) {
+        snprintf(load_error, sizeof load_error,
+                 "no Python to run this FMU (it needs CPython with a shared libpython, see "
+                 "resources/REQUIREMENTS.txt); looked at: %s. Install one (Debian: apt-get "
+                 "install libpython3.11) or set %s to a Python executable or libpython",
+                 python_tried, PYTHON_ENV);
+        return;
+    }
     if (!dladdr((void *)&load_inner, &info) || info.dli_fname == NULL) {
         snprintf(load_error, sizeof load_error, "cannot locate the FMU binary");
         return;
@@ -190,7 +426,7 @@ static void load_inner(void)
 static void release_inner(void)
 {
     pthread_mutex_lock(&load_lock);
-    if (--instances == 0 && inner_lib != NULL && !own_python) {
+    if (--instances == 0 && inner_lib != NULL) {
         finalize_inner();
         dlclose(inner_lib);
         inner_lib = NULL;
@@ -211,24 +447,22 @@ static void escape_percent(const char *text, char *out, size_t n)
     out[j] = '\0';
 }
 
-/* The GUID the build wrote to resources/guid.txt, or "" if it cannot be read (a resource
- * location that is not a local file URI, or an FMU built without it). */
-static void read_guid(fmi2String resources, char *out, size_t n)
+/* The local path of `file` in the resource folder, or 0 if `resources` is not a local
+ * file URI. */
+static int resource_path(fmi2String resources, const char *file, char *path, size_t n)
 {
-    out[0] = '\0';
     if (resources == NULL || strncmp(resources, "file:", 5) != 0)
-        return;
+        return 0;
     const char *p = resources + 5;
     if (strncmp(p, "//", 2) == 0) { /* file:///path or file://localhost/path */
         p += 2;
         if (strncmp(p, "localhost", 9) == 0)
             p += 9;
         if (*p != '/')
-            return;
+            return 0;
     }
-    char path[4096];
     size_t j = 0;
-    for (; *p != '\0' && j + 16 < sizeof path; p++) {
+    for (; *p != '\0' && j + 64 < n; p++) {
         if (p[0] == '%' && isxdigit((unsigned char)p[1]) && isxdigit((unsigned char)p[2])) {
             char hex[3] = {p[1], p[2], '\0'};
             path[j++] = (char)strtol(hex, NULL, 16);
@@ -239,7 +473,18 @@ static void read_guid(fmi2String resources, char *out, size_t n)
     }
     while (j > 0 && path[j - 1] == '/')
         j--;
-    snprintf(path + j, sizeof path - j, "/guid.txt");
+    snprintf(path + j, n - j, "%s%s", file[0] != '\0' ? "/" : "", file);
+    return 1;
+}
+
+/* The first line of `file` in the resource folder, or "" if it cannot be read (a
+ * resource location that is not a local file URI, or an FMU built without it). */
+static void read_resource(fmi2String resources, const char *file, char *out, size_t n)
+{
+    char path[4096];
+    out[0] = '\0';
+    if (!resource_path(resources, file, path, sizeof path))
+        return;
     FILE *f = fopen(path, "r");
     if (f == NULL)
         return;
@@ -247,6 +492,14 @@ static void read_guid(fmi2String resources, char *out, size_t n)
         out[0] = '\0';
     fclose(f);
     out[strcspn(out, "\r\n")] = '\0';
+}
+
+/* The category of a message of the given status that came without one. */
+static const char *category_of(fmi2Status status)
+{
+    static const char *const names[] = {"logStatusOK", "logStatusWarning", "logStatusDiscard",
+                                        "logStatusError", "logStatusFatal", "logStatusPending"};
+    return status >= fmi2OK && status <= fmi2Pending ? names[status] : "logAll";
 }
 
 static void wrap_logger(fmi2ComponentEnvironment env, fmi2String instance, fmi2Status status,
@@ -262,6 +515,10 @@ static void wrap_logger(fmi2ComponentEnvironment env, fmi2String instance, fmi2S
         w->error_logged = 1;
     if (w->host.logger == NULL || !(w->host_logging || status >= fmi2Warning))
         return;
+    /* pythonfmu's binary sends its own messages (a fatal exception, say) with an empty
+     * category; hosts filter on categories, and some C++ ones crash on NULL. */
+    if (category == NULL || category[0] == '\0')
+        category = category_of(status);
     escape_percent(text, escaped, sizeof escaped);
     w->host.logger(w->host.componentEnvironment, instance, status, category, escaped);
 }
@@ -270,12 +527,11 @@ static void wrap_logger(fmi2ComponentEnvironment env, fmi2String instance, fmi2S
 static void vtell(const fmi2CallbackFunctions *host, fmi2String instance, fmi2Status status,
                   const char *format, va_list args)
 {
-    char text[1024], escaped[2048];
+    char text[12288], escaped[24576];
     vsnprintf(text, sizeof text, format, args);
     escape_percent(text, escaped, sizeof escaped);
     if (host->logger != NULL)
-        host->logger(host->componentEnvironment, instance, status,
-                     status >= fmi2Error ? "logStatusError" : "logStatusWarning", escaped);
+        host->logger(host->componentEnvironment, instance, status, category_of(status), escaped);
 }
 
 /* The same before an instance exists (fmi2Instantiate refusing). */
@@ -316,6 +572,81 @@ static fmi2Status settle(Wrap *w, fmi2Status s)
     }                                                                                      \
     w->error_logged = 0;
 
+/* The running Python's C API, taken from the process (the host's interpreter or the one
+ * start_python loaded globally). */
+typedef void *PyObj;
+#define PY_API(X)                                                                          \
+    X(int, PyGILState_Ensure, (void)) X(void, PyGILState_Release, (int))                   \
+    X(PyObj, PySys_GetObject, (const char *)) X(int, PyList_Insert, (PyObj, long, PyObj))   \
+    X(PyObj, PyUnicode_DecodeFSDefault, (const char *))                                     \
+    X(PyObj, PyImport_ImportModule, (const char *))                                         \
+    X(void, PyErr_Fetch, (PyObj *, PyObj *, PyObj *)) X(PyObj, PyObject_Str, (PyObj))       \
+    X(PyObj, PyObject_GetAttrString, (PyObj, const char *))                                 \
+    X(const char *, PyUnicode_AsUTF8, (PyObj)) X(void, Py_DecRef, (PyObj))                  \
+    X(int, PySequence_DelItem, (PyObj, long)) X(void, PyErr_Clear, (void))
+#define PY_DECLARE(ret, name, args) ret(*name) args;
+typedef struct {
+    PY_API(PY_DECLARE)
+} PyApi;
+
+static const char *text_of(const PyApi *py, PyObj o, char *buf, size_t n)
+{
+    PyObj s = o != NULL ? py->PyObject_Str(o) : NULL;
+    const char *t = s != NULL ? py->PyUnicode_AsUTF8(s) : NULL;
+    snprintf(buf, n, "%s", t != NULL ? t : "?");
+    if (s != NULL)
+        py->Py_DecRef(s);
+    return buf;
+}
+
+/* Import the FMU's slave module (resources/slavemodule.txt) the way pythonfmu's binary
+ * is about to, so that a Python that cannot run it is refused with one message that says
+ * why, and where the module was looked for. Returns 1 if the module imports. */
+static int slave_imports(fmi2String resources, const fmi2CallbackFunctions *host,
+                         fmi2String name)
+{
+    PyApi py;
+#define PY_LOOKUP(ret, fn, args) py.fn = (ret(*) args)dlsym(RTLD_DEFAULT, #fn);
+    PY_API(PY_LOOKUP)
+    char folder[4096], module[256];
+    read_resource(resources, "slavemodule.txt", module, sizeof module);
+    if (!resource_path(resources, "", folder, sizeof folder) || module[0] == '\0'
+        || py.PyGILState_Ensure == NULL || py.PyUnicode_AsUTF8 == NULL)
+        return 1; /* nothing to check with: pythonfmu's binary reports what it finds */
+    int gil = py.PyGILState_Ensure();
+    PyObj path = py.PySys_GetObject("path"); /* borrowed */
+    PyObj entry = py.PyUnicode_DecodeFSDefault(folder);
+    int inserted = path != NULL && entry != NULL && py.PyList_Insert(path, 0, entry) == 0;
+    if (entry != NULL)
+        py.Py_DecRef(entry);
+    PyObj mod = py.PyImport_ImportModule(module);
+    if (mod != NULL) {
+        py.Py_DecRef(mod);
+    } else {
+        PyObj type = NULL, value = NULL, tb = NULL;
+        py.PyErr_Fetch(&type, &value, &tb);
+        PyObj tname = type != NULL ? py.PyObject_GetAttrString(type, "__name__") : NULL;
+        char kind[128], why[2048], where[2048];
+        text_of(&py, tname, kind, sizeof kind);
+        text_of(&py, value, why, sizeof why);
+        text_of(&py, path, where, sizeof where);
+        PyObj objs[] = {tname, type, value, tb};
+        for (size_t i = 0; i < sizeof objs / sizeof objs[0]; i++)
+            if (objs[i] != NULL)
+                py.Py_DecRef(objs[i]);
+        py.PyErr_Clear(); /* anything the calls above may have raised */
+        tell(host, name, fmi2Error,
+             "fmi2Instantiate: this FMU cannot run on %s: importing its slave %s failed with "
+             "%s: %s. sys.path was %s. It needs what resources/REQUIREMENTS.txt lists; in a "
+             "host that is not Python, set %s to a Python executable or libpython that has it",
+             python_used, module, kind, why, where, PYTHON_ENV);
+    }
+    if (inserted)
+        py.PySequence_DelItem(path, 0); /* pythonfmu's binary puts it there itself */
+    py.PyGILState_Release(gil);
+    return mod != NULL;
+}
+
 const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
 const char *fmi2GetVersion(void) { return fmi2Version; }
 
@@ -326,7 +657,7 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid,
     if (functions == NULL)
         return NULL;
     char expected[128];
-    read_guid(resources, expected, sizeof expected);
+    read_resource(resources, "guid.txt", expected, sizeof expected);
     if (expected[0] != '\0' && (guid == NULL || strcmp(guid, expected) != 0)) {
         tell(functions, name, fmi2Error, "fmi2Instantiate: GUID %s is not this FMU's, %s",
              guid != NULL ? guid : "(null)", expected);
@@ -349,13 +680,15 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid,
         load_inner();
     if (inner_lib == NULL) {
         pthread_mutex_unlock(&load_lock);
-        if (functions->logger != NULL)
-            functions->logger(functions->componentEnvironment, name, fmi2Fatal, "logStatusFatal",
-                              "%s", load_error); /* the host's own callbacks: may format */
+        tell(functions, name, fmi2Error, "fmi2Instantiate: %s", load_error);
         return NULL;
     }
     instances++;
     pthread_mutex_unlock(&load_lock);
+    if (!slave_imports(resources, functions, name)) {
+        release_inner();
+        return NULL;
+    }
     Wrap *w = (Wrap *)calloc(1, sizeof(Wrap));
     if (w == NULL) {
         release_inner();
@@ -377,6 +710,8 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid,
     w->next_live = live;
     live = w;
     pthread_mutex_unlock(&live_lock);
+    if (loggingOn)
+        say(w, fmi2OK, "running on %s", python_used);
     return w;
 }
 
