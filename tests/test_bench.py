@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 
@@ -12,16 +13,20 @@ from cosim.study.bench import DRIVERS
 
 
 def test_quick_benchmark_reports_every_driver(tmp_path, fmu_dir):
+    scratch = tmp_path / "tmp"  # ecos unpacks the SSP under $TMPDIR: the bench cleans up
+    scratch.mkdir()
     out = subprocess.run([sys.executable, "-m", "cosim", "bench", "--steps", "2000", "--repeats",
                           "1", "--json", str(tmp_path / "bench.json"), "--fmu-dir", str(fmu_dir)],
-                         capture_output=True, text=True, timeout=600)
+                         capture_output=True, text=True, timeout=600,
+                         env={**os.environ, "TMPDIR": str(scratch)})
     assert out.returncode == 0, out.stderr
+    assert list(scratch.iterdir()) == []
     report = json.loads((tmp_path / "bench.json").read_text())
     assert set(report["us_per_step_median"]) == set(DRIVERS)
     assert all(v > 0 for v in report["us_per_step_median"].values())
     assert set(report["ratios"]) == {"master/floor-master", "master/floor-min",
                                      "master-10ms/floor-min", "master/plain", "master/ecospy",
-                                     "master/libcosimpy"}
+                                     "master/libcosimpy", "cli-run/ecospy", "cli-run/libcosimpy"}
     assert report["peak_rss_mb"] > 0 and "master real-time factor" in out.stdout
     from cosim.study.startup import PHASES
 

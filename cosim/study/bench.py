@@ -7,13 +7,19 @@
 3. ``master``: :func:`cosim.master.run_cosimulation` as ``python -m cosim run`` runs it,
    every signal of every step recorded and streamed to CSV; ``master-10ms`` the same
    with one sample kept every 10 ms (``--output-interval 0.01``);
-4. ``ecospy`` and 5. ``libcosimpy``: the same two FMUs wired in those masters at 1 ms,
-   the task fed to the regulator from Python each step (libcosim logging at warnings).
+4. ``ecospy`` and 5. ``libcosimpy``: those masters driven as their users drive them:
+   the SSP (``RovDepthControl.ssp``: Task.fmu, Regulator.fmu, RovPlant.fmu, the
+   ``paper`` parameter set) loaded and run to the end by one call (``step(n)`` in
+   both), no Python per step; ``ecospy-py`` and ``libcosimpy-py`` the two FMUs
+   alone, the task fed to the regulator from Python at every step (libcosim logging at
+   warnings);
+6. ``cli-run``: ``python -m cosim run --scenario step --no-plot`` in a fresh process,
+   process start to files written, as a user waits for it.
 
 Each repetition runs every driver once, in turn, so that the machine's drift affects all
 alike; the report gives the median microseconds per step and ratios within the run.
 Setup (extraction, instantiation, the tether table) is outside the timed part, except
-for ``master``, which is timed whole, as a user runs it.
+for ``master``, which is timed whole as a call, and ``cli-run``, timed whole as a process.
 
 Then the cost of each FMI call the hot loop makes, alone (``us_per_call_median``), and
 each repetition also measures a run's fixed cost in fresh processes
@@ -24,9 +30,13 @@ table in the cache, ``new-tether`` a tether parameter set not seen before.
 from __future__ import annotations
 
 import ctypes
+import os
 import platform
 import resource
+import shutil
 import statistics
+import subprocess
+import sys
 import tempfile
 import time
 from collections.abc import Callable, Iterator
@@ -36,6 +46,7 @@ from pathlib import Path
 import numpy as np
 
 from cosim.config import RunConfig
+from cosim.fmi.build import SSP_NAME
 from cosim.fmi.instance import FmuInstance
 from cosim.master import run_cosimulation
 from cosim.plainloop import run_plain
@@ -46,7 +57,8 @@ from task.signals import Task
 
 __all__ = ["DRIVERS", "DriverError", "run_benchmark"]
 
-DRIVERS = ("plain", "floor-min", "floor-master", "master", "master-10ms", "ecospy", "libcosimpy")
+DRIVERS = ("plain", "floor-min", "floor-master", "master", "master-10ms", "ecospy",
+           "libcosimpy", "ecospy-py", "libcosimpy-py", "cli-run")
 
 
 class DriverError(RovError, RuntimeError):
@@ -170,6 +182,63 @@ def _plain(n: int) -> float:
     return time.perf_counter() - t0
 
 
+@contextmanager
+def _tmpdir(folder: Path) -> Iterator[None]:
+    """TMPDIR set to ``folder``: ecos unpacks an SSP into $TMPDIR/ecos_ssp_<uuid> and
+    leaves it there."""
+    old = os.environ.get("TMPDIR")
+    os.environ["TMPDIR"] = str(folder)
+    try:
+        yield
+    finally:
+        if old is None:
+            del os.environ["TMPDIR"]
+        else:
+            os.environ["TMPDIR"] = old
+
+
+def _ecospy_ssp(ssp_path: Path, n: int, tmp: Path) -> float:
+    from ecospy import EcosSimulation
+
+    with _tmpdir(tmp):
+        sim = EcosSimulation(step_size=0.001, ssp_path=str(ssp_path))
+    try:
+        sim.init(parameter_set="paper")
+        t0 = time.perf_counter()
+        sim.step(n)  # one call (step_until(100.0) stops a step short: its clock is summed)
+        elapsed = time.perf_counter() - t0
+        if abs(sim.get_time() - n * 0.001) > 1e-9:
+            raise DriverError(f"ecospy stopped at {sim.get_time()} s, not {n * 0.001} s")
+        return elapsed
+    finally:
+        sim.terminate()
+        sim.free()
+
+
+def _libcosimpy_ssp(ssp_path: Path, n: int) -> float:
+    from libcosimpy.CosimExecution import CosimExecution
+    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+
+    log_output_level(CosimLogLevel.WARNING)
+    ex = CosimExecution.from_ssp_file(str(ssp_path), step_size=1_000_000)  # ns
+    t0 = time.perf_counter()
+    if not ex.step(n):
+        raise DriverError("libcosimpy failed to run the SSP")
+    return time.perf_counter() - t0
+
+
+def _cli_run(fmu_dir: Path, n: int, out: Path) -> float:
+    cmd = [sys.executable, "-m", "cosim", "run", "--scenario", "step", "--no-plot", "--quiet",
+           "--duration", f"{n * 0.001:.12g}", "--fmu-dir", str(fmu_dir), "--out", str(out)]
+    t0 = time.perf_counter()
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    elapsed = time.perf_counter() - t0
+    shutil.rmtree(out, ignore_errors=True)
+    if proc.returncode != 0:
+        raise DriverError(f"python -m cosim run failed: {proc.stderr.strip()}")
+    return elapsed
+
+
 def _ecospy(reg_path: Path, plant_path: Path, n: int, y_g: list[float]) -> float:
     from ecospy import EcosSimulation, EcosSimulationStructure
 
@@ -219,7 +288,12 @@ def _libcosimpy(reg_path: Path, plant_path: Path, n: int, y_g: list[float]) -> f
 def run_benchmark(reg_path: Path, plant_path: Path, *, steps: int = 100_000, repeats: int = 3,
                   drivers: tuple[str, ...] = DRIVERS,
                   report: Callable[[str], None] | None = None) -> dict:
-    """Time every driver ``repeats`` times, interleaved; return the report as a dict."""
+    """Time every driver ``repeats`` times, interleaved; return the report as a dict.
+
+    The SSP and Task.fmu (for ``ecospy``, ``libcosimpy``) and the folder ``cli-run``
+    runs on are those beside ``reg_path`` (``python -m cosim build`` writes them there).
+    """
+    ssp = reg_path.parent / SSP_NAME
     task = Task.paper("step")
     y_g = [task.value(k * 0.001) for k in range(steps + 1)]
     runs: dict[str, list[float]] = {d: [] for d in drivers}
@@ -239,8 +313,11 @@ def run_benchmark(reg_path: Path, plant_path: Path, *, steps: int = 100_000, rep
             "floor-master": lambda: _floor(reg_path, plant_path, steps, y_g, full=True),
             "master": lambda: _master(reg_path, plant_path, steps, Path(tmp)),
             "master-10ms": lambda: _master(reg_path, plant_path, steps, Path(tmp), 0.01),
-            "ecospy": lambda: _ecospy(reg_path, plant_path, steps, y_g),
-            "libcosimpy": lambda: _libcosimpy(reg_path, plant_path, steps, y_g),
+            "ecospy": lambda: _ecospy_ssp(ssp, steps, Path(tmp)),
+            "libcosimpy": lambda: _libcosimpy_ssp(ssp, steps),
+            "ecospy-py": lambda: _ecospy(reg_path, plant_path, steps, y_g),
+            "libcosimpy-py": lambda: _libcosimpy(reg_path, plant_path, steps, y_g),
+            "cli-run": lambda: _cli_run(reg_path.parent, steps, Path(tmp) / "cli-run"),
         }
         jobs["plain"]()  # warm-up: imports and the tether table of this process
         for r in range(repeats):
@@ -268,7 +345,8 @@ def run_benchmark(reg_path: Path, plant_path: Path, *, steps: int = 100_000, rep
                  for kind, v in starts.items()}
     ratios = {}
     for a, b in (("master", "floor-master"), ("master", "floor-min"), ("master-10ms", "floor-min"),
-                 ("master", "plain"), ("master", "ecospy"), ("master", "libcosimpy")):
+                 ("master", "plain"), ("master", "ecospy"), ("master", "libcosimpy"),
+                 ("cli-run", "ecospy"), ("cli-run", "libcosimpy")):
         if a in us and b in us:
             ratios[f"{a}/{b}"] = us[a] / us[b]
     return {
@@ -282,6 +360,6 @@ def run_benchmark(reg_path: Path, plant_path: Path, *, steps: int = 100_000, rep
         "wall_100s_master_s": us["master"] * 1e-1 if "master" in us else None,
         "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
         "machine": {"python": platform.python_version(), "processor": platform.processor(),
-                    "cores": __import__("os").cpu_count()},
+                    "cores": os.cpu_count()},
         "all_runs_s": runs,
     }

@@ -619,6 +619,8 @@ static int slave_imports(fmi2String resources, const fmi2CallbackFunctions *host
     int inserted = path != NULL && entry != NULL && py.PyList_Insert(path, 0, entry) == 0;
     if (entry != NULL)
         py.Py_DecRef(entry);
+    if (!inserted)
+        py.PyErr_Clear(); /* sys.path not a list: the import below reports what follows */
     PyObj mod = py.PyImport_ImportModule(module);
     if (mod != NULL) {
         py.Py_DecRef(mod);
