@@ -42,6 +42,8 @@ def reference(regulator_fmu, plant_fmu):
 
 
 def _host(host_binary, loop, out, cmd_wrap=lambda c: c, **env):
+    """The host's 2 s closed loop to ``out``, logging on, its command passed through
+    ``cmd_wrap`` (e.g. :func:`elsewhere`), with the environment variables ``env``."""
     proc = subprocess.run(cmd_wrap([*environment(COSIM_HOST_LOG="1", **env), str(host_binary),
                                     *loop.args(2.0, out)]),
                           capture_output=True, text=True, timeout=300)
@@ -120,6 +122,24 @@ def test_rov_fmu_python_may_name_an_executable(host_binary, regulator_fmu, plant
     assert re.search(rf"running on Python 3\.11\.\d+ from {DEBIAN_LIBPYTHON} "
                      rf"\(ROV_FMU_PYTHON={DEBIAN_PYTHON}, home /usr\)", proc.stderr), proc.stderr
     _same_as(reference, tmp_path / "c.csv")
+
+
+def test_rov_fmu_python_naming_a_venv_brings_its_site_packages(host_binary, regulator_fmu,
+                                                               plant_fmu, tmp_path):
+    """A venv of Debian's python3 whose site-packages holds a .pth file that records
+    which program processed it: the C host's embedded interpreter did (the shim added
+    the folder as a site directory), besides the venv's python that the shim asked."""
+    venv = tmp_path / "venv"
+    subprocess.run([DEBIAN_PYTHON, "-m", "venv", "--without-pip", str(venv)], check=True)
+    mark = tmp_path / "mark"
+    (venv / "lib" / "python3.11" / "site-packages" / "mark.pth").write_text(
+        "import os; open(os.environ['ROV_MARK'], 'a').write(os.readlink('/proc/self/exe') + "
+        "chr(10))\n")
+    loop = ClosedLoop(regulator_fmu, plant_fmu, tmp_path)
+    proc = _host(host_binary, loop, tmp_path / "c.csv", ROV_FMU_PYTHON=str(venv / "bin" / "python3"),
+                 ROV_MARK=str(mark))
+    assert proc.returncode == 0, proc.stderr
+    assert str(host_binary) in mark.read_text().splitlines()
 
 
 def test_no_python_anywhere_is_one_clear_error(host_binary, regulator_fmu, plant_fmu, tmp_path):
