@@ -272,3 +272,12 @@ def test_an_fmus_tether_tables_share_the_source_trees_cache_entries(plant_fmu, t
                          cwd=resources, capture_output=True, text=True, check=True)
     assert out.stdout.strip() == CODE_VERSION
     assert b"from rovfmu_" in (resources / module.replace(".", "/")).with_name("tether.py").read_bytes()
+
+
+def test_a_finished_fmu_whose_slave_loads_a_module_outside_its_package_is_not_built():
+    from cosim.fmi.build import BuildError, _check_isolated
+
+    entries = {"resources/slavemodule.txt": b"slave_x", "resources/slave_x.py": b"import stray\n",
+               "resources/stray.py": b""}
+    with pytest.raises(BuildError, match=r"Regulator: modules outside rovfmu_0: \['stray'\]"):
+        _check_isolated(entries, SOURCES["Regulator"], "rovfmu_0")

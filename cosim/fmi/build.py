@@ -293,20 +293,29 @@ PYTHONFMU_RUNTIME = ("__init__", "_version", "default_experiment", "enums", "fmi
                      "logmsg", "variables")
 
 
-def _runtime_files(src: FmuSource) -> set[Path]:
-    """Every source file the slave imports, found by importing it in a fresh interpreter
-    the way pythonfmu's binary does (its script as a top-level module), without the site
-    module's hooks (.pth files) but with the site-packages folders on the path. Our
-    packages import nothing lazily but scipy (plant/tether.py's shooting)."""
-    code = ("import importlib, sys; importlib.import_module(sys.argv[1]); "
-            "print('\\n'.join(getattr(m, '__file__', None) or '' for m in list(sys.modules.values())))")
+def _import_fresh(module: str, folders: list[str], cwd: Path, what: str) -> dict[str, str]:
+    """Import ``module`` the way pythonfmu's binary does (a top-level module, ``folders``
+    first on the path), in a fresh interpreter without the site module's hooks (.pth
+    files) but with the site-packages folders on the path; the name and file of every
+    module then loaded. BuildError naming ``what`` if the import fails."""
+    code = ("import importlib, json, sys; importlib.import_module(sys.argv[1]); "
+            "print(json.dumps({n: getattr(m, '__file__', None) or '' "
+            "for n, m in list(sys.modules.items())}))")
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
-    env["PYTHONPATH"] = os.pathsep.join([str(src.script.parent), str(ROOT), *_site_dirs()])
-    out = subprocess.run([sys.executable, "-S", "-c", code, src.script.stem],
-                         capture_output=True, text=True, env=env, cwd=src.script.parent)
+    env["PYTHONPATH"] = os.pathsep.join([*folders, *_site_dirs()])
+    out = subprocess.run([sys.executable, "-S", "-c", code, module], capture_output=True,
+                         text=True, env=env, cwd=cwd)
     if out.returncode != 0:
-        raise BuildError(f"{src.name}: importing {src.script.name} failed:\n{out.stderr}")
-    return {Path(f).resolve() for f in out.stdout.splitlines() if f}
+        raise BuildError(f"{what} failed:\n{out.stderr}")
+    return json.loads(out.stdout)
+
+
+def _runtime_files(src: FmuSource) -> set[Path]:
+    """Every source file the slave imports (:func:`_import_fresh` from the source tree).
+    Our packages import nothing lazily but scipy (plant/tether.py's shooting)."""
+    loaded = _import_fresh(src.script.stem, [str(src.script.parent), str(ROOT)],
+                           src.script.parent, f"{src.name}: importing {src.script.name}")
+    return {Path(f).resolve() for f in loaded.values() if f}
 
 
 def _requirements(src: FmuSource, spec: SlaveSpec, used: set[Path]) -> str:
@@ -427,9 +436,9 @@ def _isolate(entries: dict[str, bytes], src: FmuSource, prefix: str) -> dict[str
 
 
 def _check_isolated(entries: dict[str, bytes], src: FmuSource, prefix: str) -> None:
-    """Import the finished FMU's slave as pythonfmu's binary does, from its resources
-    alone (no site hooks, site-packages last); BuildError if a module it loads from the
-    archive is not under its private package ``prefix``."""
+    """Import the finished FMU's slave from its resources alone (:func:`_import_fresh`);
+    BuildError if a module it loads from the archive is not under its private package
+    ``prefix``."""
     with tempfile.TemporaryDirectory(prefix="rovfmu_check_") as tmp:
         for name, data in entries.items():
             if name.startswith("resources/"):
@@ -438,18 +447,10 @@ def _check_isolated(entries: dict[str, bytes], src: FmuSource, prefix: str) -> N
                 dest.write_bytes(data)
         resources = Path(tmp, "resources")
         module = (resources / "slavemodule.txt").read_text().strip()
-        code = ("import importlib, json, sys; importlib.import_module(sys.argv[1]); "
-                "print(json.dumps({n: getattr(m, '__file__', None) for n, m in "
-                "list(sys.modules.items())}))")
-        env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
-        env["PYTHONPATH"] = os.pathsep.join([str(resources), *_site_dirs()])
-        out = subprocess.run([sys.executable, "-S", "-c", code, module], capture_output=True,
-                             text=True, env=env, cwd=tmp)
-        if out.returncode != 0:
-            raise BuildError(f"{src.name}: the finished FMU's slave does not import:\n"
-                             f"{out.stderr}")
+        loaded = _import_fresh(module, [str(resources)], Path(tmp),
+                               f"{src.name}: importing the finished FMU's slave")
         root = str(resources.resolve())
-        stray = sorted(n for n, f in json.loads(out.stdout).items()
+        stray = sorted(n for n, f in loaded.items()
                        if f and str(Path(f).resolve()).startswith(root)
                        and n != module and n.split(".")[0] != prefix)
     if stray:

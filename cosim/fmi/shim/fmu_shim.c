@@ -158,17 +158,41 @@ static int is_file(const char *path)
     return f != NULL;
 }
 
+/* Whether `home` holds the standard library of Python `xy` ("3.11"). */
+static int has_stdlib(const char *home, const char *xy)
+{
+    char probe[4300];
+    snprintf(probe, sizeof probe, "%s/lib/python%s/encodings/__init__.py", home, xy);
+    return is_file(probe);
+}
+
+/* The path of the loaded library (or program) that holds `symbol`, links resolved. */
+static void library_of(void *symbol, char *where, size_t n)
+{
+    Dl_info info;
+    char real[4096];
+    if (!dladdr(symbol, &info) || info.dli_fname == NULL)
+        snprintf(where, n, "?");
+    else
+        snprintf(where, n, "%s", realpath(info.dli_fname, real) != NULL ? real : info.dli_fname);
+}
+
+/* The version a Py_GetVersion gives, without its build details ("3.11.2"). */
+static void version_text(const char *(*version)(void), char *out, size_t n)
+{
+    snprintf(out, n, "%s", version != NULL ? version() : "?");
+    out[strcspn(out, " ")] = '\0';
+}
+
 /* The folder above the library whose lib/pythonX.Y holds a standard library. */
 static int find_home(const char *lib, const char *xy, char *home, size_t n)
 {
-    char dir[4096], probe[4300];
-    if (realpath(lib, dir) == NULL)
-        return 0;
+    char dir[4096];
+    snprintf(dir, sizeof dir, "%s", lib);
     char *slash;
     while ((slash = strrchr(dir, '/')) != NULL) {
         *slash = '\0';
-        snprintf(probe, sizeof probe, "%s/lib/python%s/encodings/__init__.py", dir, xy);
-        if (is_file(probe)) {
+        if (has_stdlib(dir, xy)) {
             snprintf(home, n, "%s", dir[0] != '\0' ? dir : "/");
             return 1;
         }
@@ -227,14 +251,8 @@ static int start_python(const char *lib, const char *home, const char *why, cons
     }
     char xy[16], found[4096], where[4096];
     snprintf(xy, sizeof xy, "%d.%d", major, minor);
-    Dl_info info;
-    if (!dladdr((void *)is_init, &info) || info.dli_fname == NULL)
-        info.dli_fname = lib != NULL ? lib : "?";
-    if (realpath(info.dli_fname, where) == NULL)
-        snprintf(where, sizeof where, "%s", info.dli_fname);
-    char probe[4300];
-    snprintf(probe, sizeof probe, "%s/lib/python%s/encodings/__init__.py", home ? home : "", xy);
-    if (home == NULL || !is_file(probe)) {
+    library_of((void *)is_init, where, sizeof where);
+    if (home == NULL || !has_stdlib(home, xy)) {
         if (!find_home(where, xy, found, sizeof found)) {
             tried("%s (%s): Python %s with no standard library (lib/python%s) above it",
                   where, why, xy, xy);
@@ -253,8 +271,7 @@ static int start_python(const char *lib, const char *home, const char *why, cons
         save(); /* release the GIL: every later call takes it with PyGILState_Ensure */
     }
     char full[32];
-    snprintf(full, sizeof full, "%s", version());
-    full[strcspn(full, " ")] = '\0';
+    version_text(version, full, sizeof full);
     snprintf(python_used, sizeof python_used, "Python %s from %s (%s, home %s)", full, where,
              why, home);
     python_ready = 1;
@@ -330,16 +347,10 @@ static void prepare_python(void)
     /* A Python host (fmpy, libcosimpy, ecospy...) or an FMU before: the interpreter runs. */
     int (*running)(void) = (int (*)(void))dlsym(RTLD_DEFAULT, "Py_IsInitialized");
     const char *(*version)(void) = (const char *(*)(void))dlsym(RTLD_DEFAULT, "Py_GetVersion");
-    Dl_info info;
     if (running != NULL && running()) {
-        char where[4096] = "?";
-        if (dladdr((void *)running, &info) && info.dli_fname != NULL
-            && realpath(info.dli_fname, where) == NULL)
-            snprintf(where, sizeof where, "%s", info.dli_fname);
-        char full[32] = "?";
-        if (version != NULL)
-            snprintf(full, sizeof full, "%s", version());
-        full[strcspn(full, " ")] = '\0';
+        char where[4096], full[32];
+        library_of((void *)running, where, sizeof where);
+        version_text(version, full, sizeof full);
         snprintf(python_used, sizeof python_used, "Python %s from %s (already running in the "
                  "process)", full, where);
         python_ready = 1;
