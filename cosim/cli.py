@@ -591,7 +591,10 @@ def make_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("bench", help="speed benchmark against the FMI floor and other masters",
                        formatter_class=fmt,
                        description="Time the step experiment through the plain models, raw FMI "
-                                   "calls, our master, ecospy and libcosimpy, interleaved.")
+                                   "calls, our master (in this process, and as a whole `python "
+                                   "-m cosim run`), ecospy and libcosimpy (the SSP run to the "
+                                   "end in one call, and fed from Python each step), "
+                                   "interleaved.")
     p.add_argument("--steps", type=_count, default=100_000, help="steps of 1 ms")
     p.add_argument("--repeats", type=_count, default=3, help="repetitions (median reported)")
     p.add_argument("--drivers", nargs="*", metavar="NAME", help="subset of the drivers")
