@@ -114,6 +114,25 @@ def test_rov_fmu_python_runs_the_fmus_on_another_version(host_binary, regulator_
     _same_as(reference, tmp_path / "c.csv")
 
 
+def test_another_version_never_gets_the_build_venvs_packages(host_binary, regulator_fmu,
+                                                             plant_fmu, tmp_path):
+    """CPython 3.12 without scipy, the build venv (3.11, with scipy) present: a heavy
+    tether is refused for want of scipy. With the venv's site-packages appended for any
+    interpreter, as before, 3.12 found 3.11's compiled numpy: 'Importing the numpy
+    C-extensions failed' (checked)."""
+    lib = _libpython((3, 12))
+    loop = ClosedLoop(regulator_fmu, plant_fmu, tmp_path)
+    w_c = next(v.valueReference for v in loop.md[1].modelVariables if v.name == "w_c")
+    proc = _host(host_binary, loop, tmp_path / "c.csv", ROV_FMU_PYTHON=lib, ROV_LFM_CACHE_DIR="",
+                 COSIM_HOST_SET_plant=f"{w_c}=2")
+    assert proc.returncode == 4, proc.stderr
+    assert re.search(r"\[plant 3 logStatusError\] a heavy tether \(w_c = 2 N/m\) is solved by "
+                     r"shooting, which needs scipy, and this Python cannot import it \(No module "
+                     r"named 'scipy[.\w]*'\)\. The FMU runs on Python 3\.12\.\d+ at ",
+                     proc.stderr), proc.stderr
+    assert "C-extensions" not in proc.stderr and "Fatal" not in proc.stderr
+
+
 def test_rov_fmu_python_may_name_an_executable(host_binary, regulator_fmu, plant_fmu,
                                                reference, tmp_path):
     loop = ClosedLoop(regulator_fmu, plant_fmu, tmp_path)
