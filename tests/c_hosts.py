@@ -74,6 +74,11 @@ class ClosedLoop:
                 == {v.name: v.valueReference for v in self.md[0].modelVariables})
         return extract(str(regulator), str(folder))
 
+    def set_plant(self, **values: float) -> str:
+        """``COSIM_HOST_SET_plant`` for the plant parameters ``values``, by name."""
+        pv = {v.name: v.valueReference for v in self.md[1].modelVariables}
+        return ",".join(f"{pv[name]}={value!r}" for name, value in values.items())
+
     def args(self, duration: float, out: Path, runs: int = 1, regulator2: str | None = None,
              ) -> list[str]:
         rv = {v.name: v.valueReference for v in self.md[0].modelVariables}

@@ -37,9 +37,9 @@ def test_an_fmu_freed_unloaded_and_loaded_again_runs_again(host_binary, regulato
     unload; numpy then fails in the next: 'cannot load module more than once per
     process')."""
     loop = ClosedLoop(regulator_fmu, plant_fmu, tmp_path)
-    w_c = next(v.valueReference for v in loop.md[1].modelVariables if v.name == "w_c")
     out = tmp_path / "run.csv"
-    proc = subprocess.run([*environment(ROV_LFM_CACHE_DIR="", COSIM_HOST_SET_plant=f"{w_c}=2"),
+    proc = subprocess.run([*environment(ROV_LFM_CACHE_DIR="",
+                                        COSIM_HOST_SET_plant=loop.set_plant(w_c=2.0)),
                            str(host_binary), *loop.args(2.0, out, runs=3)],
                           capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr

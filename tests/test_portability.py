@@ -34,6 +34,14 @@ DEBIAN_PYTHON = "/usr/bin/python3"
 DEBIAN_LIBPYTHON = "/usr/lib/x86_64-linux-gnu/libpython3.11.so.1.0"
 
 
+def _no_scipy(version: str) -> str:
+    """The pattern of the one message a heavy tether (w_c = 2 N/m) gets from Python
+    ``version`` (the major.minor part, as a regex) without scipy."""
+    return (r"a heavy tether \(w_c = 2 N/m\) is solved by shooting, which needs scipy, and "
+            r"this Python cannot import it \(No module named 'scipy[.\w]*'\)\. The FMU runs "
+            rf"on Python {version}\.\d+ at ")
+
+
 @pytest.fixture(scope="module")
 def reference(regulator_fmu, plant_fmu):
     """The build venv's fmpy master on the host's task, 2 s."""
@@ -122,14 +130,10 @@ def test_another_version_never_gets_the_build_venvs_packages(host_binary, regula
     C-extensions failed' (checked)."""
     lib = _libpython((3, 12))
     loop = ClosedLoop(regulator_fmu, plant_fmu, tmp_path)
-    w_c = next(v.valueReference for v in loop.md[1].modelVariables if v.name == "w_c")
     proc = _host(host_binary, loop, tmp_path / "c.csv", ROV_FMU_PYTHON=lib, ROV_LFM_CACHE_DIR="",
-                 COSIM_HOST_SET_plant=f"{w_c}=2")
+                 COSIM_HOST_SET_plant=loop.set_plant(w_c=2.0))
     assert proc.returncode == 4, proc.stderr
-    assert re.search(r"\[plant 3 logStatusError\] a heavy tether \(w_c = 2 N/m\) is solved by "
-                     r"shooting, which needs scipy, and this Python cannot import it \(No module "
-                     r"named 'scipy[.\w]*'\)\. The FMU runs on Python 3\.12\.\d+ at ",
-                     proc.stderr), proc.stderr
+    assert re.search(r"\[plant 3 logStatusError\] " + _no_scipy(r"3\.12"), proc.stderr), proc.stderr
     assert "C-extensions" not in proc.stderr and "Fatal" not in proc.stderr
 
 
@@ -237,7 +241,6 @@ def test_a_c_host_without_scipy_refuses_a_heavy_tether_clearly(host_binary, regu
     a heavy tether fails fmi2ExitInitializationMode with one fmi2Error message. (Not
     fmi2Instantiate: whether scipy is needed is known only once w_c is set.)"""
     loop = ClosedLoop(regulator_fmu, plant_fmu, tmp_path)
-    w_c = next(v.valueReference for v in loop.md[1].modelVariables if v.name == "w_c")
 
     def no_scipy(cmd):
         return elsewhere(cmd, hide=(*BUILD_PYTHON, "/usr/lib/python3/dist-packages/scipy"))
@@ -245,14 +248,12 @@ def test_a_c_host_without_scipy_refuses_a_heavy_tether_clearly(host_binary, regu
     assert _host(host_binary, loop, tmp_path / "c.csv", no_scipy,
                  ROV_LFM_CACHE_DIR="").returncode == 0
     proc = _host(host_binary, loop, tmp_path / "c.csv", no_scipy, ROV_LFM_CACHE_DIR="",
-                 COSIM_HOST_SET_plant=f"{w_c}=2")
+                 COSIM_HOST_SET_plant=loop.set_plant(w_c=2.0))
     assert proc.returncode == 4 and "initialization of RovPlant failed" in proc.stderr
     errors = [ln for ln in proc.stderr.splitlines() if ln.startswith("[plant 3")]
     assert len(errors) == 1, proc.stderr
-    assert re.match(r"\[plant 3 logStatusError\] a heavy tether \(w_c = 2 N/m\) is solved by "
-                    r"shooting, which needs scipy, and this Python cannot import it \(No module "
-                    r"named 'scipy[.\w]*'\)\. The FMU runs on Python 3\.11\.\d+ at /usr: install "
-                    r"the package for it", errors[0]), errors[0]
+    assert re.match(r"\[plant 3 logStatusError\] " + _no_scipy(r"3\.11")
+                    + "/usr: install the package for it", errors[0]), errors[0]
     assert "Traceback" not in proc.stderr and "Fatal" not in proc.stderr
 
 
@@ -329,10 +330,8 @@ def test_without_scipy_a_heavy_tether_is_one_clear_error(debian_fmpy, regulator_
     scipy_dir = "/usr/lib/python3/dist-packages/scipy"
     proc = _debian_master(debian_fmpy, regulator_fmu, plant_fmu, {"w_c": 2.0}, hide=(scipy_dir,))
     assert proc.returncode != 0
-    assert re.search(r"a heavy tether \(w_c = 2 N/m\) is solved by shooting, which "
-                     r"needs scipy, and this Python cannot import it \(No module named "
-                     r"'scipy[.\w]*'\)\. The FMU runs on Python 3\.11\.\d+ at /usr: install the "
-                     r"package for it", proc.stdout + proc.stderr), proc.stdout + proc.stderr
+    assert re.search(_no_scipy(r"3\.11") + "/usr: install the package for it",
+                     proc.stdout + proc.stderr), proc.stdout + proc.stderr
     assert "FATAL" not in proc.stdout + proc.stderr
 
 
