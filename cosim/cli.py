@@ -125,13 +125,15 @@ def _bench(args: argparse.Namespace) -> int:
         print(f"  master real-time factor {result['real_time_factor_master']:.1f}, "
               f"100 s run {result['wall_100s_master_s']:.2f} s wall")
     print(f"  peak RSS {result['peak_rss_mb']:.0f} MB")
-    print("each FMI call of the hot loop alone (raw ctypes, the loop's own arguments):")
+    print("each FMI call of the hot loop alone, from Python (raw ctypes, the loop's own "
+          "arguments; the master's C loop does not pay the ctypes part):")
     for name, us in result["us_per_call_median"].items():
         print(f"  {name:<29} {us:6.2f} us/call")
-    print("a run's fixed cost in a fresh process (check, extract, instantiate, initialize):")
+    print("a run's fixed cost in a fresh process (check, C loop, extract, instantiate, "
+          "initialize):")
     for kind, phases in result["startup_s"].items():
-        print(f"  {kind:<13} {phases['fixed']:6.3f} s (plant {phases['plant']:.3f} s; "
-              f"imports before it {phases['imports']:.3f} s)")
+        print(f"  {kind:<13} {phases['fixed']:6.3f} s (plant {phases['plant']:.3f} s, C loop "
+              f"{phases['loop']:.3f} s; imports before it {phases['imports']:.3f} s)")
     if target is not None:
         try:
             target.write_text(json.dumps(result, indent=2) + "\n")

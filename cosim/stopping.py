@@ -44,6 +44,7 @@ class Interrupted(Exception):  # noqa: N818 (the word users see)
 class _State:
     received: int | None = None
     depth = 0
+    flag = None  # ctypes.c_int, made on first use: the C loop's view of `received`
 
 
 def signal_name(signum: int) -> str:
@@ -57,6 +58,8 @@ def signal_name(signum: int) -> str:
 def _handler(signum: int, _frame) -> None:
     first = _State.received is None
     _State.received = signum
+    if _State.flag is not None:
+        _State.flag.value = signum
     if _State.depth and first:
         return
     raise Interrupted(signum)
@@ -65,6 +68,16 @@ def _handler(signum: int, _frame) -> None:
 def received() -> int | None:
     """The stop signal received during the current or last run, if any."""
     return _State.received
+
+
+def flag():
+    """A ``ctypes.c_int`` that holds the stop signal's number once one is received during
+    the current run (0 before): compiled loops read it at every step."""
+    import ctypes
+
+    if _State.flag is None:
+        _State.flag = ctypes.c_int(_State.received or 0)
+    return _State.flag
 
 
 def install() -> None:
@@ -80,6 +93,8 @@ def deferred() -> Iterator[None]:
     main = threading.current_thread() is threading.main_thread()
     previous = {}
     _State.received = None
+    if _State.flag is not None:
+        _State.flag.value = 0
     _State.depth += 1
     if main:
         for s in STOP_SIGNALS:

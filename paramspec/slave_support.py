@@ -14,7 +14,11 @@ import math
 import operator
 import os
 import pickle
+import struct
 import sys
+import threading
+import weakref
+from array import array
 from pathlib import Path
 from typing import Any
 
@@ -92,6 +96,8 @@ def register_signals(slave: Fmi2Slave, signals: tuple[Signal, ...], getter) -> N
                        getter=getter(s.name), **extra)
         elif s.causality == "input":
             setattr(slave, s.name, {"Real": 0.0, "Integer": 0, "Boolean": False}[s.type])
+            slave._input_bounds = {**getattr(slave, "_input_bounds", {}), s.name: (
+                -math.inf if s.lo is None else s.lo, math.inf if s.hi is None else s.hi)}
             var = kind(s.name, causality=Fmi2Causality.input, description=s.description)
         else:
             var = kind(s.name, causality=Fmi2Causality.parameter,
@@ -197,8 +203,9 @@ def set_string(self, vrs, values):
 
 #: A slave's attributes that are FMI machinery, not state: pythonfmu's registry of
 #: variables (getters that close over the slave), its log and identity, our access tables.
-_NOT_STATE = frozenset({"vars", "log_queue", "_tables", "instance_name", "resources",
-                        "visible", "guid", "author", "license", "version", "copyright",
+_NOT_STATE = frozenset({"vars", "log_queue", "_tables", "_fast", "_input_bounds",
+                        "instance_name", "resources", "visible", "guid", "author",
+                        "license", "version", "copyright",
                         "modelName", "description", "default_experiment"})
 
 
@@ -223,6 +230,152 @@ def _fmu_state_from_bytes(data: bytes) -> dict[str, Any]:
     return pickle.loads(data)
 
 
+# The shim's fast path (cosim/fmi/shim/fmu_shim.c, "fast path"). pythonfmu's binary builds
+# and parses Python lists for every get and set and looks the method up by name: 3-15 us a
+# call, most of a step. The shim instead serves get/set of outputs and inputs from one
+# buffer of doubles this object shares with it, and calls the methods below through
+# the C API: the Python side runs only where a model must (a step, outputs after new inputs).
+
+#: One record per value reference the shim serves: (vr, kind, slot, is_input, lo, hi);
+#: kind 0 Real, 1 Integer, 2 Boolean; an input outside [lo, hi] (or not finite) takes the
+#: slow path, whose setter reports it.
+_LAYOUT = struct.Struct("<iiiidd")
+_KIND_CODE = {"Real": 0, "Integer": 1, "Boolean": 2}
+_FROM_DOUBLE = {"Real": float, "Integer": int, "Boolean": bool}
+
+
+def _assigner(names: tuple[str, ...]):
+    """``f(obj, values)`` setting the attributes ``names`` of ``obj`` to ``values``: one
+    tuple assignment, generated, because setattr in a loop costs about 0.5 us an input on
+    this project's machine and pull runs every step."""
+    if not names:
+        return lambda obj, values: None
+    if not all(n.isidentifier() for n in names):
+        raise ValueError(f"input names {names} are not all identifiers")
+    scope: dict[str, Any] = {}
+    exec(f"def assign(obj, values):\n    {', '.join('obj.' + n for n in names)}, = values\n",
+         scope)
+    return scope["assign"]
+
+
+class FastPath:
+    """The value buffer of one slave: its outputs, then its inputs, as doubles.
+
+    ``buffer[:n_out]`` holds the outputs as of the last :meth:`push`; the shim writes new
+    input values into their slots and the slave reads them in :meth:`pull`. A Boolean is
+    0.0 or 1.0, an Integer its exact value.
+
+    Two optional class attributes of the slave make these quicker (they run every step):
+    ``_fast_outputs(slave)``, every output's value in registration order (what the getters
+    give), and ``_fast_inputs_changed(slave, values)``, what ``_inputs_changed`` does with
+    input values the shim has checked (finite, within their declared bounds).
+    """
+
+    def __init__(self, slave: Fmi2Slave) -> None:
+        outs, ins = [], []
+        for vr, var in slave.vars.items():
+            kind = type(var).__name__
+            if kind in _KIND_CODE and var.causality == Fmi2Causality.output:
+                outs.append((vr, kind, var))
+            elif kind in _KIND_CODE and var.causality == Fmi2Causality.input:
+                ins.append((vr, kind, var))
+        bounds = getattr(slave, "_input_bounds", {})
+        records = [_LAYOUT.pack(vr, _KIND_CODE[kind], slot, 0, -math.inf, math.inf)
+                   for slot, (vr, kind, _) in enumerate(outs)]
+        for slot, (vr, kind, var) in enumerate(ins, start=len(outs)):
+            records.append(_LAYOUT.pack(vr, _KIND_CODE[kind], slot, 1,
+                                        *bounds.get(var.name, (-math.inf, math.inf))))
+        self.layout = b"".join(records)
+        self.buffer = array("d", [0.0] * max(1, len(outs) + len(ins)))
+        self._pack = struct.Struct(f"{len(outs)}d").pack_into
+        self._unpack = struct.Struct(f"{len(ins)}d").unpack_from
+        self._offset = 8 * len(outs)
+        self._convert = tuple(_FROM_DOUBLE[kind] for _, kind, _ in ins)
+        self._all_real = all(kind == "Real" for _, kind, _ in ins)
+        self._assign = _assigner(tuple(var.name for _, _, var in ins))
+        self._read = tuple((var.name, *bounds.get(var.name, (-math.inf, math.inf)))
+                           for _, _, var in ins)
+        self._pack_inputs = struct.Struct(f"{len(ins)}d").pack_into
+        getters = tuple(var.getter for _, _, var in outs)
+        cls = type(slave)
+        self._outputs = getattr(cls, "_fast_outputs", None) or (
+            lambda _: tuple(get() for get in getters))
+        self._changed = getattr(cls, "_fast_inputs_changed", None) or (
+            lambda slave, _: slave._inputs_changed())
+
+    def pull(self, slave: Fmi2Slave) -> None:
+        """Give the slave the input values the shim wrote (as a set_real would)."""
+        values = self._unpack(self.buffer, self._offset)
+        if not self._all_real:
+            values = tuple(f(v) for f, v in zip(self._convert, values, strict=True))
+        self._assign(slave, values)
+        self._changed(slave, values)
+
+    def push(self, slave: Fmi2Slave) -> None:
+        """Write the slave's outputs into the buffer."""
+        self._pack(self.buffer, 0, *self._outputs(slave))
+
+    def refresh(self, slave: Fmi2Slave) -> bool:
+        """Write the slave's input values into the buffer (after a call through pythonfmu,
+        which may have set them); True if every one is finite and within its bounds."""
+        values = [float(getattr(slave, name)) for name, _, _ in self._read]
+        self._pack_inputs(self.buffer, self._offset, *values)
+        return all(math.isfinite(v) and lo <= v <= hi
+                   for v, (_, lo, hi) in zip(values, self._read, strict=True))
+
+
+# The methods the shim calls.
+
+def _fast_publish(self, dirty: int) -> None:
+    fast = self._fast
+    if dirty:
+        fast.pull(self)
+    fast.push(self)
+
+
+def _fast_step(self, current_time: float, step_size: float, dirty: int) -> bool:
+    fast = self._fast
+    if dirty:
+        fast.pull(self)
+    try:
+        return self.do_step(current_time, step_size)
+    finally:
+        fast.push(self)  # also after a failed step: its outputs say why (tether_overload)
+
+
+def _fast_pull(self) -> None:
+    self._fast.pull(self)
+
+
+def _fast_refresh(self) -> bool:
+    return self._fast.refresh(self)
+
+
+def _fast_messages(self) -> tuple:
+    """The queued log messages as (status, category, text), the queue emptied."""
+    queue = self.log_queue
+    out = tuple((int(m.status), m.category, str(m.msg)) for m in queue)
+    queue.clear()
+    return out
+
+
+#: Thread -> the slave last created on it; pythonfmu's binary creates a slave on the
+#: thread that calls fmi2Instantiate (or fmi2Reset), and the shim claims it right after.
+_CREATED: dict[int, weakref.ref] = {}
+
+
+def _claim() -> tuple | None:
+    """The shim's handle on the slave just created on this thread: (slave, buffer address,
+    slots, layout), or None."""
+    ref = _CREATED.pop(threading.get_ident(), None)
+    slave = ref() if ref is not None else None
+    if slave is None:
+        return None
+    fast = slave._fast = FastPath(slave)
+    address, n = fast.buffer.buffer_info()
+    return slave, address, n, fast.layout
+
+
 _ACCESSORS = {
     "get_real": get_real, "get_integer": get_integer, "get_boolean": get_boolean,
     "get_string": get_string, "set_real": set_real, "set_integer": set_integer,
@@ -230,6 +383,8 @@ _ACCESSORS = {
     "_get_fmu_state": _get_fmu_state, "_set_fmu_state": _set_fmu_state,
     "_fmu_state_to_bytes": staticmethod(_fmu_state_to_bytes),
     "_fmu_state_from_bytes": staticmethod(_fmu_state_from_bytes),
+    "_fast_publish": _fast_publish, "_fast_step": _fast_step, "_fast_pull": _fast_pull,
+    "_fast_refresh": _fast_refresh, "_fast_messages": _fast_messages,
 }
 
 
@@ -241,6 +396,14 @@ def fast_access(cls: type) -> type:
     """
     for name, fn in _ACCESSORS.items():
         setattr(cls, name, fn)
+    init = cls.__init__
+
+    def registered_init(self, **kwargs):
+        init(self, **kwargs)
+        _CREATED[threading.get_ident()] = weakref.ref(self)
+
+    cls.__init__ = registered_init
+    sys.modules[cls.__module__]._rovfmu_claim = _claim  # what the shim looks for
     return cls
 
 
@@ -293,6 +456,14 @@ def regulator_adapter(law_cls: type, spec: SlaveSpec):
     params_cls = spec.parameters
     names = tuple(s.name for s in spec.signals if s.causality == "input")
     read_inputs = operator.attrgetter(*names)  # a tuple, built in C: set_real is hot
+    # The outputs' getters read the law's attributes: one attrgetter gives them all.
+    outputs = tuple(s.name for s in spec.signals if s.causality == "output")
+    if len(outputs) < 2:
+        raise ValueError("a regulator has u and at least one more output")
+    read_outputs = operator.attrgetter(*outputs)  # a tuple: several names
+
+    def fast_outputs(self):
+        return read_outputs(self._law)
 
     def setup(self) -> None:
         register_parameters(self, params_cls)
@@ -314,6 +485,7 @@ def regulator_adapter(law_cls: type, spec: SlaveSpec):
             log_error(self, self._failed)
             return
         self._initialized = True
+        self._step = (None, 0)  # (step size, its periods or the error), for do_step
         self._law.evaluate(*read_inputs(self))
 
     def do_step(self, current_time, step_size):
@@ -323,7 +495,9 @@ def regulator_adapter(law_cls: type, spec: SlaveSpec):
         if not self._initialized:
             log_error(self, "doStep called before fmi2ExitInitializationMode")
             return False
-        n = check_step(step_size, self._law.params.T_delta)
+        if step_size != self._step[0]:  # the check, once for each step size
+            self._step = (step_size, check_step(step_size, self._law.params.T_delta))
+        n = self._step[1]
         if isinstance(n, str):
             log_error(self, n)
             return False
@@ -344,8 +518,12 @@ def regulator_adapter(law_cls: type, spec: SlaveSpec):
             return
         self._law.evaluate(*values)
 
+    def fast_inputs_changed(self, values):
+        self._law.evaluate(*values)  # finite: the shim checked them
+
     methods = {"_setup_regulator": setup, "exit_initialization_mode": exit_initialization_mode,
-               "do_step": do_step, "_inputs_changed": _inputs_changed}
+               "do_step": do_step, "_inputs_changed": _inputs_changed,
+               "_fast_inputs_changed": fast_inputs_changed, "_fast_outputs": fast_outputs}
 
     def decorate(cls: type) -> type:
         for name, fn in methods.items():

@@ -12,6 +12,7 @@ The module's file name is unique to this FMU (see slave_regulator.py).
 """
 
 import math
+import operator
 
 from pythonfmu import Fmi2Slave
 from pythonfmu.enums import Fmi2Status
@@ -55,6 +56,20 @@ class RovPlant(Fmi2Slave):
         self._failed = None
         self._initialized = False
         self._clamp_reported = False
+
+    #: The model's attributes behind the outputs, in their registration order.
+    _model_outputs = operator.attrgetter(*(
+        "overload" if s.name == "tether_overload" else s.name
+        for s in SIGNALS if s.causality == "output"))
+
+    def _fast_outputs(self):
+        if self._model is None:
+            return tuple(self._output(s.name) for s in SIGNALS if s.causality == "output")
+        return self._model_outputs(self._model)
+
+    def _fast_inputs_changed(self, values):
+        if self._initialized:  # u finite and in [-1, 1]: the shim checked
+            self._model.set_input(values[0])
 
     def _output(self, name):
         if self._model is None:

@@ -12,11 +12,13 @@ from fmpy.fmi2 import FMU2Slave, defaultCallbacks, fmi2CallbackFunctions, fmi2Ca
 
 
 @contextmanager
-def open_slave(path, name="instance", parameters=None, start=0.0, messages=None):
+def open_slave(path, name="instance", parameters=None, start=0.0, messages=None,
+               logging_on=False):
     """Yield ``(slave, vr)``: an initialized FMU2Slave and a name -> value reference map.
 
     With a list ``messages``, the FMU's log goes there as ``(instance name, status,
-    category, message)`` tuples of str and int instead of fmpy's printing."""
+    category, message)`` tuples of str and int instead of fmpy's printing; ``logging_on`` is
+    fmi2Instantiate's loggingOn."""
     md = read_model_description(str(path))
     folder = extract(str(path))
     vr = {v.name: v.valueReference for v in md.modelVariables}
@@ -33,7 +35,7 @@ def open_slave(path, name="instance", parameters=None, start=0.0, messages=None)
             freeMemory=defaultCallbacks.freeMemory, stepFinished=defaultCallbacks.stepFinished,
             componentEnvironment=None)
     try:
-        slave.instantiate(callbacks=callbacks)
+        slave.instantiate(callbacks=callbacks, loggingOn=logging_on)
         slave.setupExperiment(startTime=start)
         slave.enterInitializationMode()
         for key, value in (parameters or {}).items():

@@ -71,6 +71,7 @@ FORBIDDEN = {
     "cosim": ("cosim.study", "cosim.campaign"),
     "cosim/fmi": ("cosim.study", "cosim.campaign", "cosim.master", "cosim.cli",
                   "cosim.plainloop"),
+    "cosim/master": ("cosim.study", "cosim.campaign", "cosim.cli"),
     "cosim/study": ("cosim.cli", "cosim.campaign"),
     "cosim/campaign": ("cosim.cli",),
 }

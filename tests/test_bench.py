@@ -33,8 +33,9 @@ def test_quick_benchmark_reports_every_driver(tmp_path, fmu_dir):
     assert set(report["startup_s"]) == {"cold", "cached", "new-tether"}
     for phases in report["startup_s"].values():
         assert set(phases) == set(PHASES) and all(v > 0 for v in phases.values())
-        parts = phases["check"] + phases["extract"] + phases["regulator"] + phases["plant"]
+        parts = (phases["check"] + phases["loop"] + phases["extract"] + phases["regulator"]
+                 + phases["plant"])
         assert phases["fixed"] == pytest.approx(parts, rel=1e-9)
     assert "a run's fixed cost" in out.stdout
     calls = report["us_per_call_median"]
-    assert len(calls) == 7 and all(v > 0 for v in calls.values())
+    assert len(calls) == 8 and all(v > 0 for v in calls.values())  # 7, and an empty get

@@ -4,6 +4,7 @@ nothing left behind, folders that never mix two runs, every error one line."""
 from __future__ import annotations
 
 import json
+import math
 import os
 import signal
 import subprocess
@@ -79,7 +80,9 @@ def test_a_stop_signal_ends_the_run_cleanly(tmp_path, regulator_fmu, plant_fmu, 
     assert report["run"]["status"] == "interrupted"
     assert report["run"]["signal"] == signal.Signals(signum).name
     rows = np.loadtxt(folder / "step.csv", delimiter=",", skiprows=1)
-    assert len(rows) > 1000 and np.all(np.diff(rows[:, 0]) > 0)
+    # Every row of the steps taken (one kept every 10 steps), the first block's at least.
+    assert len(rows) >= 1000 and len(rows) == math.ceil(report["run"]["steps"] / 10)
+    assert np.all(np.diff(rows[:, 0]) > 0)
     assert sorted(p.name for p in folder.iterdir()) == [".lock", "step.csv", "step.json"]
 
 

@@ -1,9 +1,11 @@
 """Speed benchmark: the step experiment through five drivers, interleaved, in one process.
 
 1. ``plain``: the plain models in a Python loop, no FMI (:func:`cosim.plainloop.run_plain`);
-2. ``floor-min``: the two FMUs through raw ctypes function pointers with preallocated
-   arrays and nothing else: set, step, get for each FMU (6 calls a step);
-   ``floor-master``: exactly the FMI calls our master makes, recording included;
+2. ``floor-min``: the two FMUs through raw ctypes function pointers from a Python loop,
+   with preallocated arrays and nothing else: set, step, get for each FMU (6 calls a step);
+   ``floor-master``: the master's own C loop (:mod:`cosim.master.loop`), exactly the FMI
+   calls it makes and its recording into the block buffers, the task evaluated per block,
+   but nothing done with the blocks (no CSV, no metrics);
 3. ``master``: :func:`cosim.master.run_cosimulation` as ``python -m cosim run`` runs it,
    every signal of every step recorded and streamed to CSV; ``master-10ms`` the same
    with one sample kept every 10 ms (``--output-interval 0.01``);
@@ -43,14 +45,13 @@ from collections.abc import Callable, Iterator
 from contextlib import ExitStack, contextmanager
 from pathlib import Path
 
-import numpy as np
-
 from cosim.config import RunConfig
 from cosim.fmi.build import SSP_NAME
 from cosim.fmi.instance import FmuInstance
-from cosim.master import run_cosimulation
+from cosim.master import check_run, run_cosimulation
+from cosim.master.loop import run_loop, wire
 from cosim.plainloop import run_plain
-from cosim.results import SIGNALS
+from cosim.results import RunStatus
 from cosim.study import startup
 from paramspec import RovError
 from task.signals import Task
@@ -82,45 +83,48 @@ def _value_references(fmu: FmuInstance, names: list[str]):
     return (ctypes.c_uint * len(names))(*[fmu.vr(x) for x in names])
 
 
-def _floor(reg_path: Path, plant_path: Path, n: int, y_g: list[float], full: bool) -> float:
-    """Raw ctypes loop; ``full`` makes the master's calls and records like it."""
-    c_double, c_int = ctypes.c_double, ctypes.c_int
+class _Discard:
+    """A recorder that drops the blocks."""
+
+    def flush(self, rows, y_g, y, sat) -> None:
+        pass
+
+
+def _floor_master(reg_path: Path, plant_path: Path, n: int) -> float:
+    cfg = RunConfig(task=Task.paper("step"), duration=n * 0.001)
+    plan = check_run(reg_path, plant_path, cfg)
+    with _raw_pair(reg_path, plant_path) as (reg, pl):
+        w = wire(reg, pl, plan.regulator_optional, plan.plant_optional)
+        t0 = time.perf_counter()
+        stop = run_loop(reg, pl, w, cfg, _Discard(), None)
+        wall = time.perf_counter() - t0
+    if stop.status is not RunStatus.COMPLETED:
+        raise DriverError(f"the floor run failed: {stop.reason}")
+    return wall
+
+
+def _floor(reg_path: Path, plant_path: Path, n: int, y_g: list[float]) -> float:
+    """Raw ctypes loop: set, get, step of each FMU."""
+    c_double = ctypes.c_double
     with _raw_pair(reg_path, plant_path) as (reg, pl):
         vr = _value_references
-        r_in, r_out = vr(reg, ["y_g", "y"]), vr(reg, ["u", "u_hat", "e_i", "chi_i"] if full else ["u"])
-        r_sat, p_in = vr(reg, ["saturated"]), vr(pl, ["u"])
-        p_out = vr(pl, ["y", "v", "F_c"] if full else ["y"])
-        p_fp = vr(pl, ["F_p"])
-        in2, out_r, out_p = (c_double * 2)(), (c_double * len(r_out))(), (c_double * len(p_out))()
-        u1, fp, sat = (c_double * 1)(), (c_double * 1)(), (c_int * 1)()
-        nr, npl = len(r_out), len(p_out)
-        rs, rg, rb, rd, rc = reg.raw
+        r_in, r_out, p_in, p_out = vr(reg, ["y_g", "y"]), vr(reg, ["u"]), vr(pl, ["u"]), vr(pl, ["y"])
+        in2, out_r, out_p, u1 = (c_double * 2)(), (c_double * 1)(), (c_double * 1)(), (c_double * 1)()
+        rs, rg, _, rd, rc = reg.raw
         ps, pg, _, pd, pc = pl.raw
-        data = np.empty((n + 1, len(SIGNALS)))
-        rv, pv = np.frombuffer(out_r, dtype=np.float64), np.frombuffer(out_p, dtype=np.float64)
-        pg(pc, p_out, npl, out_p)
+        pg(pc, p_out, 1, out_p)
         t0 = time.perf_counter()
         for k in range(n):
             t = k * 0.001
             in2[0] = y_g[k]
             in2[1] = out_p[0]
             rs(rc, r_in, 2, in2)
-            rg(rc, r_out, nr, out_r)
+            rg(rc, r_out, 1, out_r)
             u1[0] = out_r[0]
             ps(pc, p_in, 1, u1)
-            if full:
-                rb(rc, r_sat, 1, sat)
-                pg(pc, p_fp, 1, fp)
-                row = data[k]
-                row[0] = t
-                row[1] = y_g[k]
-                row[4:8] = rv
-                row[[2, 3, 10]] = pv
-                row[8] = sat[0]
-                row[9] = fp[0]
             pd(pc, t, 0.001, 1)
             rd(rc, t, 0.001, 1)
-            pg(pc, p_out, npl, out_p)
+            pg(pc, p_out, 1, out_p)
         return time.perf_counter() - t0
 
 
@@ -138,6 +142,8 @@ def _call_costs(reg_path: Path, plant_path: Path, n: int) -> dict[str, float]:
         rs, rg, rb, rd, rc = reg.raw
         ps, pg, _, pd, pc = pl.raw
         calls = {
+            # The least a call from Python costs: ctypes, and the shim's instance check.
+            "regulator fmi2GetReal (0)": lambda: rg(rc, r_out, 0, out4),
             "regulator fmi2SetReal (2)": lambda: rs(rc, r_in, 2, in2),
             "regulator fmi2GetReal (4)": lambda: rg(rc, r_out, 4, out4),
             "regulator fmi2GetBoolean (1)": lambda: rb(rc, r_sat, 1, sat),
@@ -309,8 +315,8 @@ def run_benchmark(reg_path: Path, plant_path: Path, *, steps: int = 100_000, rep
         starts_of["cached"](0)  # fills the cache with the default table
         jobs = {
             "plain": lambda: _plain(steps),
-            "floor-min": lambda: _floor(reg_path, plant_path, steps, y_g, full=False),
-            "floor-master": lambda: _floor(reg_path, plant_path, steps, y_g, full=True),
+            "floor-min": lambda: _floor(reg_path, plant_path, steps, y_g),
+            "floor-master": lambda: _floor_master(reg_path, plant_path, steps),
             "master": lambda: _master(reg_path, plant_path, steps, Path(tmp)),
             "master-10ms": lambda: _master(reg_path, plant_path, steps, Path(tmp), 0.01),
             "ecospy": lambda: _ecospy_ssp(ssp, steps, Path(tmp)),

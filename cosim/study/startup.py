@@ -1,8 +1,9 @@
 """A run's fixed cost, measured in a fresh process: what a user waits for before step one.
 
-``python -m cosim.study.startup REGULATOR PLANT [NAME=VALUE ...]`` checks the run,
-extracts both FMUs, instantiates and initializes them (the plant's initialization builds
-or reads its tether table) with the plant parameters given, and prints the seconds of
+``python -m cosim.study.startup REGULATOR PLANT [NAME=VALUE ...]`` checks the run, loads
+the master's C loop, extracts both FMUs, instantiates and initializes them (the plant's
+initialization builds or reads its tether table) with the plant parameters given, and
+prints the seconds of
 each phase as JSON. :func:`measure` runs it in a child process with the tether cache
 off, warm, or pointing at a given folder, so that nothing of this process (modules
 imported, tables built) is reused.
@@ -21,7 +22,7 @@ from paramspec import RovError
 
 __all__ = ["PHASES", "StartupError", "measure"]
 
-PHASES = ("imports", "check", "extract", "regulator", "plant", "fixed")
+PHASES = ("imports", "check", "loop", "extract", "regulator", "plant", "fixed")
 
 
 class StartupError(RovError, RuntimeError):
@@ -33,19 +34,22 @@ def _phases(reg_path: Path, plant_path: Path, plant_parameters: dict[str, float]
     from cosim.config import RunConfig
     from cosim.fmi.instance import FmuInstance
     from cosim.master import check_run
+    from cosim.master.native import library
 
     t1 = time.perf_counter()
     plan = check_run(reg_path, plant_path,
                      RunConfig(duration=0.001, plant_parameters=plant_parameters))
     t2 = time.perf_counter()
+    library()  # the master's C loop: compiled when no cached copy (cold: cache off)
+    t3 = time.perf_counter()
     with FmuInstance(reg_path, "regulator", plan.regulator_md) as reg, \
             FmuInstance(plant_path, "plant", plan.plant_md) as pl:
-        t3 = time.perf_counter()
-        reg.instantiate(0.0, plan.regulator_parameters)
         t4 = time.perf_counter()
-        pl.instantiate(0.0, plan.plant_parameters)
+        reg.instantiate(0.0, plan.regulator_parameters)
         t5 = time.perf_counter()
-    return dict(zip(PHASES, (t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4, t5 - t1),
+        pl.instantiate(0.0, plan.plant_parameters)
+        t6 = time.perf_counter()
+    return dict(zip(PHASES, (t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4, t6 - t5, t6 - t1),
                     strict=True))
 
 

@@ -67,6 +67,10 @@ typedef struct Wrap {
     int terminated;   /* fmi2Terminate succeeded: only getters, reset and free remain */
     int have_time;    /* next_time is known (after fmi2SetupExperiment or a step) */
     double next_time; /* the communication point the next fmi2DoStep must start at (s) */
+    double last_ok;   /* fmi2LastSuccessfulTime (s): NaN before the first step */
+    int wants_term;   /* fmi2Terminated: a step failed */
+    char module[256]; /* the slave module (resources/slavemodule.txt) */
+    struct Fast *fast; /* the fast path, NULL when the slave offers none */
     struct Wrap *next_live;
 } Wrap;
 
@@ -594,11 +598,23 @@ typedef void *PyObj;
     X(void, PyErr_Fetch, (PyObj *, PyObj *, PyObj *)) X(PyObj, PyObject_Str, (PyObj))       \
     X(PyObj, PyObject_GetAttrString, (PyObj, const char *))                                 \
     X(const char *, PyUnicode_AsUTF8, (PyObj)) X(void, Py_DecRef, (PyObj))                  \
-    X(int, PySequence_DelItem, (PyObj, long)) X(void, PyErr_Clear, (void))
+    X(int, PySequence_DelItem, (PyObj, long)) X(void, PyErr_Clear, (void))                  \
+    X(PyObj, PyObject_CallFunction, (PyObj, const char *, ...))                             \
+    X(void *, PyLong_AsVoidPtr, (PyObj)) X(long, PyLong_AsLong, (PyObj))                    \
+    X(char *, PyBytes_AsString, (PyObj)) X(long, PyBytes_Size, (PyObj))                     \
+    X(PyObj, PyTuple_GetItem, (PyObj, long)) X(long, PyTuple_Size, (PyObj))                 \
+    X(int, PyObject_IsTrue, (PyObj)) X(long, PyList_Size, (PyObj))                          \
+    X(PyObj, PyObject_Repr, (PyObj)) X(void, Py_IncRef, (PyObj))
 #define PY_DECLARE(ret, name, args) ret(*name) args;
 typedef struct {
     PY_API(PY_DECLARE)
 } PyApi;
+
+/* Resolved once a Python runs (all NULL in a process without one). */
+static PyApi py;
+static pthread_once_t api_once = PTHREAD_ONCE_INIT;
+#define PY_LOOKUP(ret, fn, args) py.fn = (ret(*) args)dlsym(RTLD_DEFAULT, #fn);
+static void resolve_api(void) { PY_API(PY_LOOKUP) }
 
 static const char *text_of(const PyApi *py, PyObj o, char *buf, size_t n)
 {
@@ -616,9 +632,7 @@ static const char *text_of(const PyApi *py, PyObj o, char *buf, size_t n)
 static int slave_imports(fmi2String resources, const fmi2CallbackFunctions *host,
                          fmi2String name)
 {
-    PyApi py;
-#define PY_LOOKUP(ret, fn, args) py.fn = (ret(*) args)dlsym(RTLD_DEFAULT, #fn);
-    PY_API(PY_LOOKUP)
+    pthread_once(&api_once, resolve_api);
     char folder[4096], module[256];
     read_resource(resources, "slavemodule.txt", module, sizeof module);
     if (!resource_path(resources, "", folder, sizeof folder) || module[0] == '\0'
@@ -659,6 +673,282 @@ static int slave_imports(fmi2String resources, const fmi2CallbackFunctions *host
     py.PyGILState_Release(gil);
     return mod != NULL;
 }
+
+/* ---- The fast path ------------------------------------------------------------------
+ * pythonfmu's binary builds and parses Python lists for every get and set and calls the
+ * slave's method by name: 3-15 us a call, most of a 1 ms step. A slave made by
+ * paramspec.slave_support.fast_access instead shares a buffer of doubles (its outputs,
+ * then its inputs), and the shim
+ *  - serves fmi2Set* of inputs by writing their slots (the slave reads them, as a set
+ *    would have, when it next runs: `dirty`), unless a value is not finite or outside the
+ *    input's declared [min, max]: that set takes pythonfmu's path, whose setter reports it;
+ *  - serves fmi2Get* of outputs from the buffer, first asking the slave to refresh it when
+ *    inputs changed or another call ran since (`fresh`);
+ *  - runs fmi2DoStep through the C API (slave._fast_step), which refreshes the buffer;
+ *  - before any other call, hands pending inputs to the slave (slave._fast_pull), so that
+ *    pythonfmu's binary and the slave see every call in the host's order;
+ *  - passes the slave's queued log messages to the host as pythonfmu's binary does.
+ * ROV_FMU_FAST=0 in the environment turns it off (everything goes through pythonfmu). */
+enum { KIND_REAL, KIND_INTEGER, KIND_BOOLEAN, KINDS };
+#define FAST_ENV "ROV_FMU_FAST"
+#define LAYOUT_RECORD 32 /* struct "<iiiidd": vr, kind, slot, is_input, lo, hi */
+
+typedef struct Fast {
+    PyObj slave, publish, step, pull, refresh, messages, queue; /* owned references */
+    double *buf;       /* the slave's array("d"), alive while the slave is */
+    long slots;
+    long n_vr[KINDS];  /* table sizes: value references 0 .. n_vr - 1 */
+    int *out[KINDS];   /* value reference -> output slot, or -1 */
+    int *in[KINDS];    /* value reference -> input slot, or -1 */
+    double *lo, *hi;   /* an input slot's accepted range */
+    int dirty;         /* inputs written that the slave has not read */
+    int fresh;         /* the buffer's outputs are the slave's current ones */
+    int stale_in;      /* the inputs' slots may not hold the slave's values (a call went
+                          through pythonfmu's binary since): refreshed before a fast set */
+} Fast;
+
+static void fast_free(Fast *f)
+{
+    PyObj objs[] = {f->slave, f->publish, f->step, f->pull, f->refresh, f->messages, f->queue};
+    for (size_t i = 0; i < sizeof objs / sizeof objs[0]; i++)
+        if (objs[i] != NULL)
+            py.Py_DecRef(objs[i]);
+    for (int k = 0; k < KINDS; k++) {
+        free(f->out[k]);
+        free(f->in[k]);
+    }
+    free(f->lo);
+    free(f->hi);
+    free(f);
+}
+
+/* Build the lookup tables from the slave's layout; 0 if it is not one this shim reads. */
+static int fast_tables(Fast *f, const char *layout, long size)
+{
+    if (size % LAYOUT_RECORD != 0)
+        return 0;
+    long n = size / LAYOUT_RECORD;
+    for (long r = 0; r < n; r++) {
+        int32_t rec[4];
+        memcpy(rec, layout + r * LAYOUT_RECORD, sizeof rec);
+        if (rec[0] < 0 || rec[0] > 1000000 || rec[1] < 0 || rec[1] >= KINDS || rec[2] < 0
+            || rec[2] >= f->slots)
+            return 0;
+        if (rec[0] >= f->n_vr[rec[1]])
+            f->n_vr[rec[1]] = rec[0] + 1;
+    }
+    f->lo = (double *)malloc(f->slots * sizeof(double));
+    f->hi = (double *)malloc(f->slots * sizeof(double));
+    if (f->lo == NULL || f->hi == NULL)
+        return 0;
+    for (int k = 0; k < KINDS; k++) {
+        f->out[k] = (int *)malloc((f->n_vr[k] + 1) * sizeof(int));
+        f->in[k] = (int *)malloc((f->n_vr[k] + 1) * sizeof(int));
+        if (f->out[k] == NULL || f->in[k] == NULL)
+            return 0;
+        for (long v = 0; v <= f->n_vr[k]; v++)
+            f->out[k][v] = f->in[k][v] = -1;
+    }
+    for (long r = 0; r < n; r++) {
+        int32_t rec[4];
+        const char *p = layout + r * LAYOUT_RECORD;
+        memcpy(rec, p, sizeof rec);
+        (rec[3] ? f->in : f->out)[rec[1]][rec[0]] = rec[2];
+        memcpy(&f->lo[rec[2]], p + 16, sizeof(double));
+        memcpy(&f->hi[rec[2]], p + 24, sizeof(double));
+    }
+    return 1;
+}
+
+/* Claim the slave pythonfmu's binary has just created on this thread (fmi2Instantiate,
+ * fmi2Reset): NULL, and everything takes pythonfmu's path, if it offers no fast path. */
+static Fast *fast_claim(Wrap *w)
+{
+    const char *off = getenv(FAST_ENV);
+    pthread_once(&api_once, resolve_api);
+    if ((off != NULL && strcmp(off, "0") == 0) || w->module[0] == '\0'
+        || py.PyGILState_Ensure == NULL || py.PyObject_CallFunction == NULL)
+        return NULL;
+    Fast *f = (Fast *)calloc(1, sizeof(Fast));
+    if (f == NULL)
+        return NULL;
+    int gil = py.PyGILState_Ensure();
+    PyObj mod = py.PyImport_ImportModule(w->module);
+    PyObj claim = mod != NULL ? py.PyObject_GetAttrString(mod, "_rovfmu_claim") : NULL;
+    PyObj got = claim != NULL ? py.PyObject_CallFunction(claim, NULL) : NULL;
+    int ok = got != NULL && py.PyTuple_Size(got) == 4;
+    if (ok) {
+        f->slave = py.PyTuple_GetItem(got, 0);
+        py.Py_IncRef(f->slave);
+        f->buf = (double *)py.PyLong_AsVoidPtr(py.PyTuple_GetItem(got, 1));
+        f->slots = py.PyLong_AsLong(py.PyTuple_GetItem(got, 2));
+        PyObj layout = py.PyTuple_GetItem(got, 3);
+        const char *bytes = py.PyBytes_AsString(layout);
+        ok = f->buf != NULL && f->slots > 0 && bytes != NULL
+             && fast_tables(f, bytes, py.PyBytes_Size(layout));
+    }
+    const char *names[] = {"_fast_publish", "_fast_step", "_fast_pull", "_fast_refresh",
+                           "_fast_messages", "log_queue"};
+    PyObj *slots[] = {&f->publish, &f->step, &f->pull, &f->refresh, &f->messages, &f->queue};
+    for (size_t i = 0; ok && i < sizeof names / sizeof names[0]; i++)
+        ok = (*slots[i] = py.PyObject_GetAttrString(f->slave, names[i])) != NULL;
+    PyObj objs[] = {mod, claim, got};
+    for (size_t i = 0; i < sizeof objs / sizeof objs[0]; i++)
+        if (objs[i] != NULL)
+            py.Py_DecRef(objs[i]);
+    py.PyErr_Clear(); /* a slave without a fast path (an attribute missing) is not an error */
+    if (ok) {
+        f->stale_in = 1;
+    } else {
+        fast_free(f);
+        f = NULL;
+    }
+    py.PyGILState_Release(gil);
+    return f;
+}
+
+static void fast_drop(Wrap *w)
+{
+    if (w->fast == NULL)
+        return;
+    int gil = py.PyGILState_Ensure();
+    fast_free(w->fast);
+    py.PyGILState_Release(gil);
+    w->fast = NULL;
+}
+
+/* Pass the slave's queued messages to the host (GIL held), as pythonfmu's binary does. */
+static void fast_messages(Wrap *w)
+{
+    Fast *f = w->fast;
+    if (py.PyList_Size(f->queue) <= 0)
+        return;
+    PyObj all = py.PyObject_CallFunction(f->messages, NULL);
+    long n = all != NULL ? py.PyTuple_Size(all) : 0;
+    for (long i = 0; i < n; i++) {
+        PyObj m = py.PyTuple_GetItem(all, i);
+        PyObj cat = py.PyTuple_GetItem(m, 1);
+        const char *category = cat != NULL ? py.PyUnicode_AsUTF8(cat) : NULL;
+        const char *text = py.PyUnicode_AsUTF8(py.PyTuple_GetItem(m, 2));
+        py.PyErr_Clear(); /* a category of None */
+        wrap_logger(w, w->name, (fmi2Status)py.PyLong_AsLong(py.PyTuple_GetItem(m, 0)),
+                    category != NULL ? category : "", "%s", text != NULL ? text : "");
+    }
+    if (all != NULL)
+        py.Py_DecRef(all);
+    py.PyErr_Clear();
+}
+
+/* The status of a fast call that returned `result` (GIL held): an exception is fatal, as
+ * in pythonfmu's binary, with its message. Consumes `result`. */
+static fmi2Status fast_result(Wrap *w, PyObj result, const char *what, int *truth)
+{
+    if (result == NULL) {
+        PyObj type = NULL, value = NULL, tb = NULL;
+        py.PyErr_Fetch(&type, &value, &tb);
+        PyObj repr = value != NULL ? py.PyObject_Repr(value) : NULL;
+        const char *text = repr != NULL ? py.PyUnicode_AsUTF8(repr) : NULL;
+        fast_messages(w);
+        wrap_logger(w, w->name, fmi2Fatal, "", "Fatal py exception encountered: [%s] %s", what,
+                    text != NULL ? text : "unknown error");
+        PyObj objs[] = {repr, type, value, tb};
+        for (size_t i = 0; i < sizeof objs / sizeof objs[0]; i++)
+            if (objs[i] != NULL)
+                py.Py_DecRef(objs[i]);
+        py.PyErr_Clear();
+        return fmi2Fatal;
+    }
+    if (truth != NULL)
+        *truth = py.PyObject_IsTrue(result) == 1;
+    py.Py_DecRef(result);
+    fast_messages(w);
+    return fmi2OK;
+}
+
+/* Before a call that goes to pythonfmu's binary: hand it the pending inputs. */
+static fmi2Status fast_sync(Wrap *w)
+{
+    Fast *f = w->fast;
+    if (f == NULL)
+        return fmi2OK;
+    f->fresh = 0;
+    f->stale_in = 1;
+    if (!f->dirty)
+        return fmi2OK;
+    f->dirty = 0;
+    int gil = py.PyGILState_Ensure();
+    fmi2Status s = fast_result(w, py.PyObject_CallFunction(f->pull, NULL), "setInputs", NULL);
+    py.PyGILState_Release(gil);
+    return settle(w, s);
+}
+
+/* The outputs as the slave has them now. */
+static fmi2Status fast_publish(Wrap *w)
+{
+    Fast *f = w->fast;
+    int gil = py.PyGILState_Ensure();
+    fmi2Status s = fast_result(w, py.PyObject_CallFunction(f->publish, "i", f->dirty),
+                               "getOutputs", NULL);
+    py.PyGILState_Release(gil);
+    f->dirty = 0;
+    f->fresh = s == fmi2OK;
+    return settle(w, s);
+}
+
+/* Before a fast set after a call through pythonfmu's binary: the inputs' slots from the
+ * slave's values. 0 (the set then takes pythonfmu's path) if one of them is not finite
+ * or out of its bounds: the slave's setter checks, and reports, what it is given. */
+static int fast_inputs_current(Wrap *w)
+{
+    Fast *f = w->fast;
+    if (!f->stale_in)
+        return 1;
+    int gil = py.PyGILState_Ensure(), ok = 0;
+    fmi2Status s = fast_result(w, py.PyObject_CallFunction(f->refresh, NULL), "setInputs", &ok);
+    py.PyGILState_Release(gil);
+    if (s == fmi2OK && ok)
+        f->stale_in = 0;
+    return s == fmi2OK && ok;
+}
+
+/* 1 if every value reference is an output of this kind the buffer holds. */
+static int fast_gets(const Fast *f, int kind, const fmi2ValueReference vr[], size_t n)
+{
+    if (f == NULL || (vr == NULL && n > 0))
+        return 0;
+    for (size_t i = 0; i < n; i++)
+        if (vr[i] >= (fmi2ValueReference)f->n_vr[kind] || f->out[kind][vr[i]] < 0)
+            return 0;
+    return 1;
+}
+
+/* 1 if every value reference is an input of this kind and every value finite and in its
+ * range (`v` converted to double by the caller's macro). */
+#define FAST_SETS(f, kind, vr, n, v, ok)                                                   \
+    do {                                                                                   \
+        ok = f != NULL && (n == 0 || (vr != NULL && v != NULL));                           \
+        for (size_t i_ = 0; ok && i_ < n; i_++) {                                          \
+            fmi2ValueReference r_ = vr[i_];                                                \
+            int slot_ = r_ < (fmi2ValueReference)f->n_vr[kind] ? f->in[kind][r_] : -1;     \
+            double x_ = (double)v[i_];                                                     \
+            ok = slot_ >= 0 && isfinite(x_) && x_ >= f->lo[slot_] && x_ <= f->hi[slot_];   \
+        }                                                                                  \
+    } while (0)
+
+static const char *fast_text(const Wrap *w)
+{
+    return w->fast != NULL ? "fast path on (get, set and doStep served by the shim; "
+                             FAST_ENV "=0 turns it off)"
+                           : "fast path off: every call goes through pythonfmu's binary";
+}
+
+/* Before a call that goes to pythonfmu's binary (the fast path's sync). */
+#define SYNC                                                                               \
+    {                                                                                      \
+        fmi2Status s_ = fast_sync(w);                                                      \
+        if (s_ > fmi2Warning)                                                              \
+            return s_;                                                                     \
+    }
 
 const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
 const char *fmi2GetVersion(void) { return fmi2Version; }
@@ -713,18 +1003,21 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid,
     w->mine.logger = wrap_logger;
     w->mine.componentEnvironment = w;
     w->host_logging = loggingOn;
+    w->last_ok = NAN;
+    read_resource(resources, "slavemodule.txt", w->module, sizeof w->module);
     w->inner = p_fmi2Instantiate(name, type, guid, resources, &w->mine, visible, fmi2True);
     if (w->inner == NULL) {
         free(w);
         release_inner();
         return NULL;
     }
+    w->fast = fast_claim(w);
     pthread_mutex_lock(&live_lock);
     w->next_live = live;
     live = w;
     pthread_mutex_unlock(&live_lock);
     if (loggingOn)
-        say(w, fmi2OK, "running on %s", python_used);
+        say(w, fmi2OK, "running on %s; %s", python_used, fast_text(w));
     return w;
 }
 
@@ -733,6 +1026,7 @@ void fmi2FreeInstance(fmi2Component c)
     Wrap *w = (Wrap *)c;
     if (w == NULL || !unlink_live(w)) /* freed already, or not ours: nothing to touch */
         return;
+    fast_drop(w);
     p_fmi2FreeInstance(w->inner);
     free(w);
     release_inner();
@@ -742,6 +1036,7 @@ void fmi2FreeInstance(fmi2Component c)
     fmi2Status name params                                                                 \
     {                                                                                      \
         GUARD(c)                                                                           \
+        SYNC                                                                               \
         if (p_##name == NULL)                                                              \
             return fmi2Error;                                                              \
         return settle(w, p_##name args);                                                   \
@@ -763,6 +1058,7 @@ void fmi2FreeInstance(fmi2Component c)
     {                                                                                      \
         GUARD(c)                                                                           \
         NOT_TERMINATED(#name)                                                              \
+        SYNC                                                                               \
         if (p_##name == NULL)                                                              \
             return fmi2Error;                                                              \
         return settle(w, p_##name args);                                                   \
@@ -771,6 +1067,7 @@ void fmi2FreeInstance(fmi2Component c)
 fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t n, const fmi2String cats[])
 {
     GUARD(c)
+    SYNC
     w->host_logging = on;
     return settle(w, p_fmi2SetDebugLogging(w->inner, fmi2True, n, cats));
 }
@@ -783,6 +1080,7 @@ fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean tolDef, fmi2Real tol
         say(w, fmi2Error, "fmi2SetupExperiment refused: startTime %g s is not finite", start);
         return fmi2Error;
     }
+    SYNC
     fmi2Status s = settle(w, p_fmi2SetupExperiment(w->inner, tolDef, tol, start, stopDef, stop));
     if (s <= fmi2Warning) {
         w->have_time = 1;
@@ -797,6 +1095,7 @@ fmi2Status fmi2Terminate(fmi2Component c)
 {
     GUARD(c)
     NOT_TERMINATED("fmi2Terminate")
+    SYNC
     fmi2Status s = settle(w, p_fmi2Terminate(w->inner));
     if (s <= fmi2Warning)
         w->terminated = 1;
@@ -806,26 +1105,70 @@ fmi2Status fmi2Terminate(fmi2Component c)
 fmi2Status fmi2Reset(fmi2Component c)
 {
     GUARD(c)
+    SYNC
     fmi2Status s = settle(w, p_fmi2Reset(w->inner));
+    if (s != fmi2Fatal) { /* pythonfmu's binary has made a new slave: claim it */
+        fast_drop(w);
+        w->fast = fast_claim(w);
+        if (w->host_logging)
+            say(w, fmi2OK, "fmi2Reset: a new slave; %s", fast_text(w));
+    }
     if (s <= fmi2Warning)
         w->terminated = w->have_time = 0;
     return s;
 }
-FORWARD(fmi2GetReal, (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Real v[]),
-        (w->inner, vr, n, v))
-FORWARD(fmi2GetInteger, (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Integer v[]),
-        (w->inner, vr, n, v))
-FORWARD(fmi2GetBoolean, (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Boolean v[]),
-        (w->inner, vr, n, v))
+/* Get and set: through the fast path when it holds every value reference asked for. */
+#define GETTER(name, ctype, kind, convert)                                                 \
+    fmi2Status name(fmi2Component c, const fmi2ValueReference vr[], size_t n, ctype v[])  \
+    {                                                                                      \
+        GUARD(c)                                                                           \
+        Fast *f = w->fast;                                                                 \
+        if (fast_gets(f, kind, vr, n) && (n == 0 || v != NULL)) {                          \
+            if (!f->fresh) {                                                               \
+                fmi2Status s_ = fast_publish(w);                                           \
+                if (s_ > fmi2Warning)                                                      \
+                    return s_;                                                             \
+            }                                                                              \
+            for (size_t i = 0; i < n; i++) {                                               \
+                double x = f->buf[f->out[kind][vr[i]]];                                    \
+                v[i] = convert;                                                            \
+            }                                                                              \
+            return settle(w, fmi2OK);                                                      \
+        }                                                                                  \
+        SYNC                                                                               \
+        if (p_##name == NULL)                                                              \
+            return fmi2Error;                                                              \
+        return settle(w, p_##name(w->inner, vr, n, v));                                    \
+    }
+#define SETTER(name, ctype, kind)                                                          \
+    fmi2Status name(fmi2Component c, const fmi2ValueReference vr[], size_t n,              \
+                    const ctype v[])                                                       \
+    {                                                                                      \
+        GUARD(c)                                                                           \
+        NOT_TERMINATED(#name)                                                              \
+        Fast *f = w->fast;                                                                 \
+        int ok;                                                                            \
+        FAST_SETS(f, kind, vr, n, v, ok);                                                  \
+        ok = ok && fast_inputs_current(w);                                                 \
+        if (ok) {                                                                          \
+            for (size_t i = 0; i < n; i++)                                                 \
+                f->buf[f->in[kind][vr[i]]] = (double)v[i];                                 \
+            if (n > 0)                                                                     \
+                f->dirty = 1, f->fresh = 0;                                                \
+            return fmi2OK;                                                                 \
+        }                                                                                  \
+        SYNC                                                                               \
+        if (p_##name == NULL)                                                              \
+            return fmi2Error;                                                              \
+        return settle(w, p_##name(w->inner, vr, n, v));                                    \
+    }
+GETTER(fmi2GetReal, fmi2Real, KIND_REAL, x)
+GETTER(fmi2GetInteger, fmi2Integer, KIND_INTEGER, (fmi2Integer)x)
+GETTER(fmi2GetBoolean, fmi2Boolean, KIND_BOOLEAN, x != 0.0 ? fmi2True : fmi2False)
+SETTER(fmi2SetReal, fmi2Real, KIND_REAL)
+SETTER(fmi2SetInteger, fmi2Integer, KIND_INTEGER)
+SETTER(fmi2SetBoolean, fmi2Boolean, KIND_BOOLEAN)
 FORWARD(fmi2GetString, (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2String v[]),
-        (w->inner, vr, n, v))
-FORWARD_LIVE(fmi2SetReal, (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Real v[]),
-        (w->inner, vr, n, v))
-FORWARD_LIVE(fmi2SetInteger,
-        (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Integer v[]),
-        (w->inner, vr, n, v))
-FORWARD_LIVE(fmi2SetBoolean,
-        (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Boolean v[]),
         (w->inner, vr, n, v))
 FORWARD_LIVE(fmi2SetString, (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2String v[]),
         (w->inner, vr, n, v))
@@ -848,6 +1191,7 @@ static const char STATE_MAGIC[8] = "rovshim1";
 fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *s)
 {
     GUARD(c)
+    SYNC
     if (s == NULL)
         return fmi2Error;
     ShimState *st = (ShimState *)*s; /* non-NULL: a state of ours to overwrite */
@@ -872,6 +1216,7 @@ fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *s)
 fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate s)
 {
     GUARD(c)
+    SYNC
     ShimState *st = (ShimState *)s;
     if (st == NULL || st->inner == NULL) {
         say(w, fmi2Error, "fmi2SetFMUstate refused: no FMU state given");
@@ -889,6 +1234,7 @@ fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate s)
 fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *s)
 {
     GUARD(c)
+    SYNC
     if (s == NULL || *s == NULL)
         return fmi2OK;
     ShimState *st = (ShimState *)*s;
@@ -901,6 +1247,7 @@ fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *s)
 fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate s, size_t *size)
 {
     GUARD(c)
+    SYNC
     ShimState *st = (ShimState *)s;
     if (st == NULL || size == NULL)
         return fmi2Error;
@@ -913,6 +1260,7 @@ fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate s, size_t *s
 fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate s, fmi2Byte b[], size_t size)
 {
     GUARD(c)
+    SYNC
     ShimState *st = (ShimState *)s;
     if (st == NULL || b == NULL || size < sizeof(StateHeader)) {
         say(w, fmi2Error, "fmi2SerializeFMUstate refused: no state, or a buffer of %zu bytes "
@@ -932,6 +1280,7 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte b[], size_t s
                                    fmi2FMUstate *s)
 {
     GUARD(c)
+    SYNC
     StateHeader h;
     if (b == NULL || s == NULL || size < sizeof h ||
         memcmp(memcpy(&h, b, sizeof h), STATE_MAGIC, sizeof h.magic) != 0) {
@@ -983,7 +1332,27 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean noSet
                               "where the last step ended, %.17g s", t, w->next_time);
         return fmi2Error;
     }
-    fmi2Status s = settle(w, p_fmi2DoStep(w->inner, t, h, noSet));
+    Fast *f = w->fast;
+    fmi2Status s;
+    if (f != NULL) {
+        int gil = py.PyGILState_Ensure(), ok = 0;
+        s = fast_result(w, py.PyObject_CallFunction(f->step, "ddi", t, h, f->dirty), "doStep",
+                        &ok);
+        py.PyGILState_Release(gil);
+        f->dirty = 0;
+        f->fresh = s == fmi2OK;
+        if (s == fmi2OK && !ok)
+            s = fmi2Discard; /* the slave's do_step returned False, as in pythonfmu */
+    } else {
+        s = p_fmi2DoStep(w->inner, t, h, noSet);
+    }
+    if (s == fmi2OK) {
+        w->last_ok = t + h;
+    } else if (s == fmi2Discard) {
+        w->last_ok = t;
+        w->wants_term = 1;
+    }
+    s = settle(w, s);
     if (s <= fmi2Warning) {
         w->have_time = 1;
         w->next_time = t + h;
@@ -992,10 +1361,23 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean noSet
 }
 FORWARD(fmi2CancelStep, (fmi2Component c), (w->inner))
 FORWARD(fmi2GetStatus, (fmi2Component c, const fmi2StatusKind k, fmi2Status *v), (w->inner, k, v))
-FORWARD(fmi2GetRealStatus, (fmi2Component c, const fmi2StatusKind k, fmi2Real *v), (w->inner, k, v))
+/* The shim answers these two itself (its doStep may not pass through pythonfmu's). */
+#define OWN_STATUS(name, ctype, kind, value)                                               \
+    fmi2Status name(fmi2Component c, const fmi2StatusKind k, ctype *v)                    \
+    {                                                                                      \
+        GUARD(c)                                                                           \
+        if (k == kind && v != NULL) {                                                      \
+            *v = value;                                                                    \
+            return fmi2OK;                                                                 \
+        }                                                                                  \
+        SYNC                                                                               \
+        if (p_##name == NULL)                                                              \
+            return fmi2Error;                                                              \
+        return settle(w, p_##name(w->inner, k, v));                                        \
+    }
+OWN_STATUS(fmi2GetRealStatus, fmi2Real, fmi2LastSuccessfulTime, w->last_ok)
+OWN_STATUS(fmi2GetBooleanStatus, fmi2Boolean, fmi2Terminated, w->wants_term ? fmi2True : fmi2False)
 FORWARD(fmi2GetIntegerStatus, (fmi2Component c, const fmi2StatusKind k, fmi2Integer *v),
-        (w->inner, k, v))
-FORWARD(fmi2GetBooleanStatus, (fmi2Component c, const fmi2StatusKind k, fmi2Boolean *v),
         (w->inner, k, v))
 FORWARD(fmi2GetStringStatus, (fmi2Component c, const fmi2StatusKind k, fmi2String *v),
         (w->inner, k, v))
