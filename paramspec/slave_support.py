@@ -96,8 +96,8 @@ def register_signals(slave: Fmi2Slave, signals: tuple[Signal, ...], getter) -> N
                        getter=getter(s.name), **extra)
         elif s.causality == "input":
             setattr(slave, s.name, {"Real": 0.0, "Integer": 0, "Boolean": False}[s.type])
-            slave._input_bounds = {**getattr(slave, "_input_bounds", {}), s.name: (
-                -math.inf if s.lo is None else s.lo, math.inf if s.hi is None else s.hi)}
+            vars(slave).setdefault("_input_bounds", {})[s.name] = (
+                -math.inf if s.lo is None else s.lo, math.inf if s.hi is None else s.hi)
             var = kind(s.name, causality=Fmi2Causality.input, description=s.description)
         else:
             var = kind(s.name, causality=Fmi2Causality.parameter,
@@ -280,22 +280,22 @@ class FastPath:
             elif kind in _KIND_CODE and var.causality == Fmi2Causality.input:
                 ins.append((vr, kind, var))
         bounds = getattr(slave, "_input_bounds", {})
+        ins = [(vr, kind, var.name, *bounds.get(var.name, (-math.inf, math.inf)))
+               for vr, kind, var in ins]
         records = [_LAYOUT.pack(vr, _KIND_CODE[kind], slot, 0, -math.inf, math.inf)
                    for slot, (vr, kind, _) in enumerate(outs)]
-        for slot, (vr, kind, var) in enumerate(ins, start=len(outs)):
-            records.append(_LAYOUT.pack(vr, _KIND_CODE[kind], slot, 1,
-                                        *bounds.get(var.name, (-math.inf, math.inf))))
+        records += [_LAYOUT.pack(vr, _KIND_CODE[kind], slot, 1, lo, hi)
+                    for slot, (vr, kind, _, lo, hi) in enumerate(ins, start=len(outs))]
         self.layout = b"".join(records)
         self.buffer = array("d", [0.0] * max(1, len(outs) + len(ins)))
         self._pack = struct.Struct(f"{len(outs)}d").pack_into
-        self._unpack = struct.Struct(f"{len(ins)}d").unpack_from
+        inputs = struct.Struct(f"{len(ins)}d")
+        self._unpack, self._pack_inputs = inputs.unpack_from, inputs.pack_into
         self._offset = 8 * len(outs)
-        self._convert = tuple(_FROM_DOUBLE[kind] for _, kind, _ in ins)
-        self._all_real = all(kind == "Real" for _, kind, _ in ins)
-        self._assign = _assigner(tuple(var.name for _, _, var in ins))
-        self._read = tuple((var.name, *bounds.get(var.name, (-math.inf, math.inf)))
-                           for _, _, var in ins)
-        self._pack_inputs = struct.Struct(f"{len(ins)}d").pack_into
+        self._read = tuple((name, lo, hi) for _, _, name, lo, hi in ins)  # for refresh
+        self._convert = tuple(_FROM_DOUBLE[kind] for _, kind, *_ in ins)
+        self._all_real = all(kind == "Real" for _, kind, *_ in ins)
+        self._assign = _assigner(tuple(name for _, _, name, _, _ in ins))
         getters = tuple(var.getter for _, _, var in outs)
         cls = type(slave)
         self._outputs = getattr(cls, "_fast_outputs", None) or (

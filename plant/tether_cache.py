@@ -34,7 +34,8 @@ from pathlib import Path
 from plant import numerics, tether
 from plant.tether import TetherConfig, TetherTable
 
-__all__ = ["CODE_VERSION", "cache_dir", "cached_table", "entry_path", "load", "store"]
+__all__ = ["CODE_VERSION", "cache_dir", "cache_root", "cached_table", "entry_path", "load",
+           "store"]
 
 #: In an FMU this module is ``<bundle>.plant.tether_cache`` (cosim.fmi.build moves the
 #: FMU's imports under its own package): the bundle's prefix, "" in the source tree.
@@ -47,8 +48,9 @@ CODE_VERSION = hashlib.sha256(b"".join(
 _ENV = "ROV_LFM_CACHE_DIR"
 
 
-def cache_dir() -> Path | None:
-    """The folder of the tether entries, or ``None`` if the cache is off."""
+def cache_root() -> Path | None:
+    """The project's cache folder (tether entries in ``tether/``, the master's compiled
+    loop in ``native/``), or ``None`` if caching is off."""
     root = os.environ.get(_ENV)
     if root is None:
         try:
@@ -56,7 +58,13 @@ def cache_dir() -> Path | None:
         except (RuntimeError, KeyError):  # a host process with no home: no cache
             return None
         root = str(Path(xdg) / "rov-lfm-cosim")
-    return Path(root) / "tether" if root else None
+    return Path(root) if root else None
+
+
+def cache_dir() -> Path | None:
+    """The folder of the tether entries, or ``None`` if the cache is off."""
+    root = cache_root()
+    return root / "tether" if root is not None else None
 
 
 def entry_path(cfg: TetherConfig, folder: Path) -> Path:

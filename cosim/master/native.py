@@ -21,7 +21,7 @@ import tempfile
 from pathlib import Path
 
 from cosim.errors import ConfigError
-from plant.tether_cache import cache_dir
+from plant.tether_cache import cache_root
 
 __all__ = ["SOURCE", "library"]
 
@@ -51,9 +51,9 @@ def library() -> ctypes.PyDLL:
         raise ConfigError("the master needs a C compiler (gcc) for its loop: "
                           "apt-get install gcc")
     key = hashlib.sha256(SOURCE.read_bytes() + " ".join(_FLAGS).encode()).hexdigest()[:16]
-    tether = cache_dir()
-    if tether is not None:
-        folder = tether.parent / "native"
+    root = cache_root()
+    if root is not None:
+        folder = root / "native"
         path = folder / f"steploop-{key}.so"
         for attempt in (1, 2):
             if attempt == 2 or not path.is_file():
