@@ -68,3 +68,49 @@ def test_ecospy_runs_the_ssp(ssp_file, ours, tmp_path, monkeypatch):
         sim.terminate()
         sim.free()
     assert np.max(np.abs(np.asarray(y) - ours["y"])) <= 1e-9
+
+
+def _ecos_trace(ssp_file, chunks: int) -> list[float]:
+    from ecospy import EcosSimulation
+
+    sim = EcosSimulation(step_size=0.001, ssp_path=str(ssp_file))
+    try:
+        sim.init(parameter_set="paper")
+        y = [sim.get_real("plant::y")]
+        for _ in range(chunks):
+            sim.step(500)  # the way its users run it: many steps a call
+            y.append(sim.get_real("plant::y"))
+    finally:
+        sim.terminate()
+        sim.free()
+    return y
+
+
+def _libcosim_trace(ssp_file, chunks: int) -> list[float]:
+    from libcosimpy.CosimExecution import CosimExecution
+    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+    from libcosimpy.CosimObserver import CosimObserver
+
+    log_output_level(CosimLogLevel.WARNING)
+    ex = CosimExecution.from_ssp_file(str(ssp_file), step_size=1_000_000)
+    plant = {s.name.decode(): s.index for s in ex.slave_infos()}["plant"]
+    y_ref = {v.name.decode(): v.reference for v in ex.slave_variables(plant)}["y"]
+    observer = CosimObserver.create_last_value()
+    ex.add_observer(observer)
+    y = []
+    for _ in range(chunks):
+        ex.step(500)
+        y.append(observer.last_real_values(plant, [y_ref])[0])
+    return y
+
+
+@pytest.mark.parametrize("trace", [_ecos_trace, _libcosim_trace], ids=["ecospy", "libcosimpy"])
+def test_a_peer_gets_the_same_trace_on_the_shims_fast_path_and_pythonfmus(
+        ssp_file, tmp_path, monkeypatch, trace):
+    monkeypatch.setenv("TMPDIR", str(tmp_path))
+    runs = {}
+    for fast in ("1", "0"):  # ROV_FMU_FAST is read as each instance is made
+        monkeypatch.setenv("ROV_FMU_FAST", fast)
+        runs[fast] = trace(ssp_file, 4)
+    assert runs["1"] == runs["0"]
+    assert len(set(runs["1"])) == len(runs["1"])  # the vehicle moved between the samples
