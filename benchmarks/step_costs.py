@@ -54,21 +54,18 @@ def main() -> None:
             ("plain plant step (RovModel.advance, 1 ms RK4)", _median_us(plain_plant, n))]
     with tempfile.TemporaryDirectory() as d:
         reg_fmu, plant_fmu = build_fmu("Regulator", Path(d)), build_fmu("RovPlant", Path(d))
-        with open_slave(reg_fmu) as (s, vr):
-            s.setReal([vr["y_g"], vr["y"]], [-9.99, -10.0])
+        for name, fmu, inputs in (("Regulator", reg_fmu, {"y_g": -9.99, "y": -10.0}),
+                                  ("RovPlant", plant_fmu, {"u": -0.3})):
+            with open_slave(fmu) as (s, vr):
+                s.setReal([vr[k] for k in inputs], list(inputs.values()))
+                clock = iter(range(10**9))  # each step starts where the last ended
 
-            def fmu_reg(n):
-                for k in range(n):
-                    s.doStep(k * 0.001, 0.001)
-            rows.append(("Regulator.fmu doStep via fmpy FMU2Slave", _median_us(fmu_reg, n)))
-        with open_slave(plant_fmu) as (s, vr):
-            s.setReal([vr["u"]], [-0.3])
-
-            def fmu_plant(n):
-                for k in range(n):
-                    s.doStep(k * 0.001, 0.001)
-            rows.append(("RovPlant.fmu doStep via fmpy FMU2Slave", _median_us(fmu_plant, n)))
-    # The adapters' get/set fast paths against pythonfmu's generic ones, on one slave.
+                def fmu_step(n, s=s, clock=clock):
+                    for _ in range(n):
+                        s.doStep(next(clock) * 0.001, 0.001)
+                rows.append((f"{name}.fmu doStep via fmpy FMU2Slave", _median_us(fmu_step, n)))
+    # The adapters' table-based get/set (what pythonfmu's path of the shim calls) against
+    # pythonfmu's generic ones, on one slave.
     from pythonfmu import Fmi2Slave
 
     from regulator.slave_regulator import Regulator
@@ -82,7 +79,7 @@ def main() -> None:
     generic_set = lambda n: [Fmi2Slave.set_real(slave, in_vrs, [-9.99, -10.0]) for _ in range(n)]  # noqa: E731
     fast_set = lambda n: [slave.set_real(in_vrs, [-9.99, -10.0]) for _ in range(n)]  # noqa: E731
     rows += [("slave get_real(4 outputs): pythonfmu generic", _median_us(generic_get, n)),
-             ("slave get_real(4 outputs): our fast path", _median_us(fast_get, n)),
+             ("slave get_real(4 outputs): our tables", _median_us(fast_get, n)),
              ("slave set_real(2 inputs): pythonfmu generic (no refresh)", _median_us(generic_set, n)),
              ("slave set_real(2 inputs): ours (with output refresh)", _median_us(fast_set, n))]
     for name, us in rows:
