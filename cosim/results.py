@@ -73,6 +73,9 @@ class RunInfo:
         Interval of the recorded rows (s).
     signal : str or None
         The stop signal's name when interrupted by one.
+    energy_J : float or None
+        Electrical energy the thruster drew over the run (J; the plant's ``E_el`` at the
+        end), None when the plant does not report it (plain models, another plant FMU).
     """
 
     task: Task
@@ -93,6 +96,7 @@ class RunInfo:
     t_end_s: float
     output_interval_s: float
     signal: str | None = None
+    energy_J: float | None = None
 
     @classmethod
     def of(cls, config: RunConfig, *, status: RunStatus, stop_reason: str, steps: int,

@@ -17,16 +17,22 @@ ratio ``J = V_a / (n D)`` (Fossen's bilinear thruster model): with ``s = sign(U)
 and separate (weaker) coefficients in reverse. The balance is a quadratic in ``m`` with
 one positive root, so the steady state has a closed form: no iteration in the step.
 Every constant, its unit and the origin of its value are in docs/model.md.
+
+The same steady state gives the operating point (:meth:`Thruster.operating_point`): the
+propeller speed ``n``, the armature current ``I_a = (U - k_e w_m) / R_a``, the
+electrical power ``P_el = U I_a`` and the shaft power ``P_shaft = 2 pi n Q``. Inside the
+dead zone the motor stands still and draws its stall current ``U / R_a``.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 from paramspec import param, validate
 
-__all__ = ["PropulsionParameters", "Thruster"]
+__all__ = ["OperatingPoint", "PropulsionParameters", "Thruster"]
 
 
 @dataclass(frozen=True)
@@ -54,6 +60,30 @@ class PropulsionParameters:
         validate(self)
 
 
+class OperatingPoint(NamedTuple):
+    """The thruster's steady state at one control and speed.
+
+    Attributes
+    ----------
+    F : float
+        Thrust (N, positive up), before the efficiency ``eta_T`` of the plant.
+    n_p : float
+        Propeller speed (1/s, revolutions per second; its sign is the thrust's).
+    I_a : float
+        Armature current (A; its sign is the voltage's).
+    P_el : float
+        Electrical power drawn by the motor, ``U I_a`` (W, >= 0).
+    P_shaft : float
+        Mechanical power at the propeller shaft, ``2 pi n Q`` (W).
+    """
+
+    F: float
+    n_p: float
+    I_a: float
+    P_el: float
+    P_shaft: float
+
+
 class Thruster:
     """Steady-state thrust ``F_p(v, u)`` (N) of one vertical thruster.
 
@@ -65,12 +95,13 @@ class Thruster:
         Water density (kg/m^3).
     """
 
-    __slots__ = ("_ahead", "_astern", "_c_u", "_c_w", "_k_u", "_tau_r")
+    __slots__ = ("_ahead", "_astern", "_c_u", "_c_w", "_k_e", "_k_u", "_n_g", "_r_a", "_tau_r")
 
     def __init__(self, params: PropulsionParameters | None = None, rho: float = 1025.0) -> None:
         p = params if params is not None else PropulsionParameters()
         p.validate()
         self._k_u = p.k_u
+        self._k_e, self._r_a, self._n_g = p.k_e, p.R_a, p.N_g
         self._c_u = p.k_e / p.R_a  # stall torque per volt (N m/V)
         self._tau_r = p.tau_f
         # Motor-side damping per unit of propeller speed n (rev/s): electrical + viscous.
@@ -108,6 +139,33 @@ class Thruster:
         disc = math.sqrt(b * b + 4.0 * a * drive)
         m = 2.0 * drive / (b + disc) if b > 0.0 else (disc - b) / (2.0 * a)
         return s * (t_nn * m * m - t_nv * vp * m)
+
+    def operating_point(self, u: float, v: float) -> OperatingPoint:
+        """The steady state at control ``u`` (1) and vertical speed ``v`` (m/s).
+
+        Its thrust is :meth:`force`'s, to the last bit (the same expressions; ``force``
+        keeps its own copy: the RK4 stages call it four times a step).
+        """
+        U = self._k_u * u
+        if u > 0.0:
+            s, coef = 1.0, self._ahead
+        elif u < 0.0:
+            s, coef = -1.0, self._astern
+        else:
+            return OperatingPoint(0.0, 0.0, 0.0, 0.0, 0.0)
+        drive = self._c_u * self._k_u * s * u - self._tau_r
+        if drive <= 0.0:  # friction holds the motor: stall current, no thrust, no shaft work
+            return OperatingPoint(0.0, 0.0, U / self._r_a, U * U / self._r_a, 0.0)
+        a, b_v, t_nn, t_nv = coef
+        vp = s * v
+        b = self._c_w - b_v * vp
+        disc = math.sqrt(b * b + 4.0 * a * drive)
+        m = 2.0 * drive / (b + disc) if b > 0.0 else (disc - b) / (2.0 * a)
+        w_m = 2.0 * math.pi * self._n_g * m  # motor speed (rad/s), along U
+        I_a = (U - s * self._k_e * w_m) / self._r_a
+        # Propeller torque at the motor (N m, along U) times the motor speed.
+        P_shaft = (a * m * m - b_v * vp * m) * w_m
+        return OperatingPoint(s * (t_nn * m * m - t_nv * vp * m), s * m, I_a, U * I_a, P_shaft)
 
     def control_for(self, F: float, v: float) -> float:
         """Control ``u`` (1, unlimited) whose steady thrust at speed ``v`` (m/s) is ``F`` (N).

@@ -125,19 +125,27 @@ class RovModel:
         Control input held over the step, clamped to [-1, 1].
     a, F_p, F_h, F_c : float
         Acceleration (m/s^2) and forces (N) at the current state and input.
+    n_p, I_a, P_el, P_shaft : float
+        The thruster's operating point at the current state and input: propeller speed
+        (1/s), armature current (A), electrical and shaft power (W).
+    E_el : float
+        Electrical energy drawn since the start (J): the trapezoid rule over each step
+        (``u`` is held over a step; ``P_el`` at its two ends).
     overload : bool
         The tether force has exceeded ``F_break``.
     """
 
     __slots__ = (
-        "F_c", "F_h", "F_p", "_F_b0", "_F_b1", "_c_h", "_dt", "_eta", "_m0", "_m1", "_t_cur", "_t_pay",
-        "_tab0", "_tab1", "_thrust", "a", "overload", "params", "t", "u", "v", "y",
+        "E_el", "F_c", "F_h", "F_p", "I_a", "P_el", "P_shaft", "_F_b0", "_F_b1", "_c_h", "_dt",
+        "_eta", "_m0", "_m1", "_operating_point", "_t_cur", "_t_pay", "_tab0", "_tab1",
+        "_thrust", "a", "n_p", "overload", "params", "t", "u", "v", "y",
     )
 
     def __init__(self, params: RovParameters | None = None) -> None:
         self.params = p = params if params is not None else RovParameters()
         p.validate()
-        self._thrust = Thruster(p.propulsion(), rho=p.rho).force
+        thruster = Thruster(p.propulsion(), rho=p.rho)
+        self._thrust, self._operating_point = thruster.force, thruster.operating_point
         self._tab0 = tether_table(p.tether(p.U_before)).force
         self._tab1 = (tether_table(p.tether(p.U_after)).force if p.dv_wg != 0.0
                       else self._tab0)
@@ -159,6 +167,7 @@ class RovModel:
         self.v = float(self.params.v0)
         self.u = 0.0
         self.overload = False
+        self.E_el = 0.0
         self.evaluate()
 
     def set_input(self, u: float) -> bool:
@@ -174,9 +183,11 @@ class RovModel:
         return (self._eta * self._thrust(self.u, v) - self._c_h * abs(v) * v + F_c + F_b) / m
 
     def evaluate(self) -> None:
-        """Outputs ``a, F_p, F_h, F_c`` at the current state and input."""
+        """Outputs ``a, F_p, F_h, F_c`` and the operating point at the current state and
+        input."""
         t, y, v = self.t, self.y, self.v
-        self.F_p = self._eta * self._thrust(self.u, v)
+        F, self.n_p, self.I_a, self.P_el, self.P_shaft = self._operating_point(self.u, v)
+        self.F_p = self._eta * F
         self.F_h = -self._c_h * abs(v) * v
         self.F_c = (self._tab1 if t >= self._t_cur else self._tab0)(-y)
         m, F_b = (self._m1, self._F_b1) if t >= self._t_pay else (self._m0, self._F_b0)
@@ -207,7 +218,9 @@ class RovModel:
             v += h / 6.0 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v)
         self.t = t + H
         self.y, self.v = y, v
+        P_start = self.P_el
         self.evaluate()
+        self.E_el += 0.5 * H * (P_start + self.P_el)
 
     def divergence(self) -> str | None:
         """Why the state is not physical (non-finite, or absurd depth or speed), else None.

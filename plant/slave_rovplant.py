@@ -32,9 +32,11 @@ from plant.signals import SIGNALS
 from plant.tether import TetherSolveError
 
 #: What the FMU declares; read by the adapter and by the build. Setting ``u`` changes
-#: the thrust and the acceleration at once; the state and the other forces only in doStep
+#: the thrust, the acceleration and the thruster's operating point at once; the state,
+#: the other forces and the energy drawn only in doStep
 #: (so a regulator whose ``u`` depends on ``y`` forms no algebraic loop with the plant).
-SLAVE = SlaveSpec(RovParameters, SIGNALS, feedthrough={"F_p": ("u",), "a": ("u",)},
+SLAVE = SlaveSpec(RovParameters, SIGNALS, feedthrough={
+                      name: ("u",) for name in ("F_p", "a", "n_p", "I_a", "P_el", "P_shaft")},
                   requires={"scipy": "only for a heavy tether, w_c > 0, whose shallow nodes "
                                      "are shot"})
 

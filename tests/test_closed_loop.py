@@ -32,6 +32,21 @@ def test_fmus_equal_the_plain_models(paper_runs, kind):
     assert diff <= 1e-12
 
 
+def test_the_runs_energy_is_what_the_plain_plant_draws_under_its_control_signal(paper_runs):
+    """The JSON's energy_J (the plant FMU's E_el at the end) against the plain model driven
+    by the recorded u of every step: the same arithmetic (1e-12, rounding only)."""
+    from plant.rov import RovModel
+
+    fmu, plain = paper_runs["step"]
+    model = RovModel()
+    for t, u in zip(fmu["time"][:-1], fmu["u"][:-1], strict=True):
+        model.set_input(u)
+        model.advance(t, 0.001)
+    assert fmu.info.energy_J == pytest.approx(model.E_el, rel=1e-12)
+    assert fmu.info.energy_J > 1e5  # some 2.4 kW on average: the thruster of docs/model.md
+    assert plain.info.energy_J is None  # the plain loop reports none
+
+
 def test_jacobi_equals_the_plain_models_and_differs_from_gauss_seidel(regulator_fmu, plant_fmu):
     cfg = RunConfig(task=Task.paper("step"), duration=5.0, coupling="jacobi")
     fmu = run_cosimulation(regulator_fmu, plant_fmu, cfg, progress=False)
@@ -113,6 +128,7 @@ def test_failure_part_way_keeps_the_rows(regulator_fmu, plant_fmu, tmp_path):
     assert res.info.status == "failed"
     assert "tether overload" in res.info.stop_reason
     assert 25.0 < res.info.t_end_s < 40.0
+    assert res.info.energy_J > 0.0  # drawn until the failure
     rows = np.loadtxt(csv, delimiter=",", skiprows=1)
     assert len(rows) == res.n and rows[-1, 0] == pytest.approx(res.info.t_end_s)
     assert np.array_equal(rows, res.data[: res.n])

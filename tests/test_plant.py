@@ -414,3 +414,89 @@ def test_per_step_path_is_pure_floats():
     m.advance(0.0, 0.001)
     for name in ("y", "v", "a", "F_p", "F_h", "F_c"):
         assert type(getattr(m, name)) is float, name
+
+
+def _motor_by_hand(u: float, v: float, p: PropulsionParameters,
+                   rho: float = 1025.0) -> dict[str, float]:
+    """The thruster's steady state from its equations (module docstring of
+    plant/propulsion.py), the propeller speed by a root search instead of the closed form."""
+    from scipy.optimize import brentq
+
+    U = p.k_u * u
+    s = math.copysign(1.0, u)
+    kt0, kt1, kq0, kq1 = ((p.K_T0, p.K_T1, p.K_Q0, p.K_Q1) if u > 0
+                          else (p.K_T0r, p.K_T1r, p.K_Q0r, p.K_Q1r))
+    D, vp = p.D_p, s * v
+
+    def Q(m):  # propeller torque (N m), along U
+        return rho * D**5 * (kq0 * m * m - kq1 * vp * m / D)
+
+    def balance(m):  # motor torque minus the loads at the motor shaft, along U
+        w = 2 * math.pi * p.N_g * m
+        return p.k_e * (abs(U) - p.k_e * w) / p.R_a - p.b_m * w - p.tau_f - Q(m) / p.N_g
+
+    m = brentq(balance, 0.0, 100.0, xtol=1e-15, rtol=1e-15)
+    w = 2 * math.pi * p.N_g * m
+    I_a = s * (abs(U) - p.k_e * w) / p.R_a
+    return {"F": s * rho * D**4 * (kt0 * m * m - kt1 * vp * m / D), "n_p": s * m, "I_a": I_a,
+            "P_el": U * I_a, "P_shaft": 2 * math.pi * m * Q(m), "w": w}
+
+
+@pytest.mark.parametrize("u", [1.0, -1.0, 0.5, -0.3])
+@pytest.mark.parametrize("v", [0.0, 0.7, -0.7])
+def test_the_operating_point_solves_the_motor_and_propeller_equations(u, v):
+    """Against a root search of the balance (1e-9 relative: brentq to 1e-15, and the
+    closed form rounds at 1e-16), and the energy balance: the electrical power is the
+    copper loss, the motor's viscous and friction losses and the shaft power."""
+    p = PropulsionParameters()
+    op = Thruster(p).operating_point(u, v)
+    ref = _motor_by_hand(u, v, p)
+    for name in ("F", "n_p", "I_a", "P_el", "P_shaft"):
+        assert getattr(op, name) == pytest.approx(ref[name], rel=1e-9), name
+    assert op.F == Thruster(p).force(u, v)  # the same number as the thrust the RK4 uses
+    w = ref["w"]
+    losses = op.I_a**2 * p.R_a + (p.b_m * w + p.tau_f) * w
+    assert op.P_el == pytest.approx(losses + op.P_shaft, rel=1e-9)
+
+
+def test_in_the_dead_zone_the_motor_stands_and_draws_its_stall_current():
+    p = PropulsionParameters()
+    u = 0.5 * p.tau_f * p.R_a / (p.k_e * p.k_u)  # half the voltage that overcomes friction
+    op = Thruster(p).operating_point(u, 0.3)
+    assert (op.F, op.n_p, op.P_shaft) == (0.0, 0.0, 0.0)
+    assert op.I_a == pytest.approx(p.k_u * u / p.R_a, rel=1e-15)
+    assert op.P_el == pytest.approx((p.k_u * u) ** 2 / p.R_a, rel=1e-15)
+    assert Thruster(p).operating_point(0.0, 0.3) == (0.0, 0.0, 0.0, 0.0, 0.0)
+
+
+def test_the_energy_drawn_against_solve_ivp():
+    """E_el over 20 s of piecewise-constant u against dE/dt = P_el(u, v) integrated with
+    the motion (DOP853, rtol 1e-11). The model's trapezoid rule over each 1 ms step has
+    the error T h^2 / 12 max|P''|: P depends on t through v only, P'' = P_vv a^2 + P_v a',
+    of the order of 1e3 W/(m/s)^2 * (1 m/s2)^2 here, so about 20 * 1e-6 / 12 * 1e3 =
+    2e-3 J against some 5e4 J drawn: 1e-6 relative is that bound with a margin of 20
+    (measured: 7.1e-10)."""
+    from scipy.integrate import solve_ivp
+
+    model = RovModel()
+    thruster, table = Thruster(), tether_table(TetherConfig())
+    dt, piece = 0.001, 2000
+    x_ref = [model.y, model.v, 0.0]
+
+    def rhs(_t, x, u):
+        y, v, _ = x
+        a = (thruster.force(u, v) - 0.5 * 1025.0 * 1.5 * 0.5 * abs(v) * v
+             + table.force(-y)) / 100.0
+        return [v, a, thruster.operating_point(u, v).P_el]
+
+    for j in range(10):
+        u = (0.9, -0.6, 0.4, -1.0, 0.2)[j % 5]
+        model.set_input(u)
+        for k in range(piece):
+            model.advance((j * piece + k) * dt, dt)
+        sol = solve_ivp(rhs, (j * piece * dt, (j + 1) * piece * dt), x_ref, args=(u,),
+                        method="DOP853", rtol=1e-11, atol=1e-9)
+        x_ref = list(sol.y[:, -1])
+    assert x_ref[2] > 1e4
+    assert model.E_el == pytest.approx(x_ref[2], rel=1e-6)
+    assert model.P_el == thruster.operating_point(model.u, model.v).P_el

@@ -5,7 +5,8 @@ parameter) and a sensitivity ranking (Spearman rank correlation), as Markdown an
 Percentiles use the inverted CDF (each is a value some run had; no interpolation), so
 a settling time that never came (``null``, taken as +inf) shows as "never". Failed runs
 count against the spec and are left out of the percentiles; the table says how many.
-The plant reports no energy, so none is given.
+The energy drawn is not in a campaign's rows (only in a single run's JSON), so none is
+given.
 """
 
 from __future__ import annotations
@@ -107,8 +108,8 @@ def _markdown(summary: dict[str, Any], spec: dict, parameters: tuple[str, ...],
              f"Spec: overshoot <= {summary['spec_overshoot_m']:g} m and settling <= "
              f"{summary['spec_settling_s']:g} s; \"within 5 cm\": the largest error at the "
              "end of a half-period <= 0.05 m. Percentiles (5 / 50 / 95) over the completed "
-             "runs; failed runs count against both probabilities. The plant reports no "
-             "energy.", ""]
+             "runs; failed runs count against both probabilities. The energy drawn is not "
+             "reported.", ""]
     for scenario, by_ctrl in summary["groups"].items():
         lines += [f"## {scenario}", "",
                   "| regulator | runs | failed | P(spec) | P(within 5 cm) | "

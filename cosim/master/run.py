@@ -15,6 +15,7 @@ runs in C over the FMUs' function pointers and hands its blocks to the recorder 
 
 from __future__ import annotations
 
+import ctypes
 import math
 import time
 from contextlib import ExitStack, nullcontext
@@ -23,6 +24,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from fmpy.fmi2 import fmi2Warning
 from fmpy.model_description import ModelDescription
 
 import plant.signals as ps
@@ -47,7 +49,7 @@ REGULATOR_PORTS = [
 ]
 PLANT_PORTS = [
     Port.of(ps.U), Port.of(ps.Y),
-    *(Port.of(s, required=False) for s in (ps.V, ps.F_P, ps.F_C, ps.TETHER_OVERLOAD)),
+    *(Port.of(s, required=False) for s in (ps.V, ps.F_P, ps.F_C, ps.TETHER_OVERLOAD, ps.E_EL)),
 ]
 
 @dataclass(frozen=True)
@@ -237,6 +239,7 @@ def run_cosimulation(
     """
     plan = check_run(regulator_fmu, plant_fmu, config)
     stop: Stop | None = None
+    energy: float | None = None
     with stopping.deferred(), ExitStack() as stack:
         if pool is None:
             reg = stack.enter_context(FmuInstance(regulator_fmu, "regulator", plan.regulator_md))
@@ -261,6 +264,7 @@ def run_cosimulation(
                 rec.stream = stream
                 wiring = wire(reg, pl, plan.regulator_optional, plan.plant_optional)
                 stop = run_loop(reg, pl, wiring, config, rec, _reporter(progress, config))
+                energy = _energy(pl) if "E_el" in plan.plant_optional else None
         except OSError as exc:  # the CSV could not be opened, written or closed
             if stop is None:  # raised by the stream's opening or by the loop's writes
                 stop = Stop(max(rec.steps - 1, 0), RunStatus.FAILED,
@@ -275,6 +279,7 @@ def run_cosimulation(
         wall_time_s=wall, regulator_fmu=_identity(regulator_fmu, plan.regulator_md),
         plant_fmu=_identity(plant_fmu, plan.plant_md),
         regulator_parameters=plan.regulator_parameters, plant_parameters=plan.plant_parameters,
+        energy_J=energy,
         signal=stopping.signal_name(signum) if stop.status is RunStatus.INTERRUPTED and signum
         else None)
     metrics = rec.metrics.finish(steps=stop.steps, wall_time_s=wall,
@@ -282,6 +287,15 @@ def run_cosimulation(
                                  and config.task.ends_segment(info.t_end_s))
     data = rec.data()
     return SimulationResult(data=data, n=len(data), info=info, metrics=metrics)
+
+
+def _energy(pl: FmuInstance) -> float | None:
+    """The electrical energy the plant's thruster drew (J, its output ``E_el``), or None if
+    the plant cannot say (a call refused after a failure)."""
+    vr, value = (ctypes.c_uint * 1)(pl.vr("E_el")), (ctypes.c_double * 1)()
+    if pl.raw[1](pl.raw[4], vr, 1, value) > fmi2Warning:
+        return None
+    return value[0]
 
 
 def _every_parameter(md: ModelDescription, role: str,
