@@ -64,25 +64,31 @@ def _same_as(reference, out: Path) -> None:
     assert np.array_equal(c["y"], reference["y"]) and np.array_equal(c["u"], reference["u"])
 
 
+def _runs_as_the_reference(host_binary, regulator_fmu, plant_fmu, reference, tmp_path,
+                           cmd_wrap=lambda c: c, **env) -> str:
+    """The host's closed loop (see :func:`_host`) succeeds and gives the reference's
+    numbers to the last bit; returns its log (stderr) for the test's own checks."""
+    loop = ClosedLoop(regulator_fmu, plant_fmu, tmp_path)
+    proc = _host(host_binary, loop, tmp_path / "c.csv", cmd_wrap, **env)
+    assert proc.returncode == 0, proc.stderr
+    _same_as(reference, tmp_path / "c.csv")
+    return proc.stderr
+
+
 def test_a_c_host_without_the_build_python_runs_on_the_systems(host_binary, regulator_fmu,
                                                                plant_fmu, reference, tmp_path):
-    loop = ClosedLoop(regulator_fmu, plant_fmu, tmp_path)
-    proc = _host(host_binary, loop, tmp_path / "c.csv", elsewhere)
-    assert proc.returncode == 0, proc.stderr
+    log = _runs_as_the_reference(host_binary, regulator_fmu, plant_fmu, reference, tmp_path,
+                                 elsewhere)
     assert re.search(rf"\[regulator 0 logStatusOK\] running on Python 3\.11\.\d+ from "
-                     rf"{DEBIAN_LIBPYTHON} \(by the dynamic loader, home /usr\)", proc.stderr)
+                     rf"{DEBIAN_LIBPYTHON} \(by the dynamic loader, home /usr\)", log)
     assert re.search(rf"\[plant 0 logStatusOK\] running on Python 3\.11\.\d+ from "
-                     rf"{DEBIAN_LIBPYTHON} \(already running in the process\)", proc.stderr)
-    _same_as(reference, tmp_path / "c.csv")
+                     rf"{DEBIAN_LIBPYTHON} \(already running in the process\)", log)
 
 
 def test_with_the_build_python_present_a_c_host_runs_on_it(host_binary, regulator_fmu,
                                                            plant_fmu, reference, tmp_path):
-    loop = ClosedLoop(regulator_fmu, plant_fmu, tmp_path)
-    proc = _host(host_binary, loop, tmp_path / "c.csv")
-    assert proc.returncode == 0, proc.stderr
-    assert f"(the build interpreter, home {sys.base_prefix})" in proc.stderr
-    _same_as(reference, tmp_path / "c.csv")
+    log = _runs_as_the_reference(host_binary, regulator_fmu, plant_fmu, reference, tmp_path)
+    assert f"(the build interpreter, home {sys.base_prefix})" in log
 
 
 def test_a_host_linked_with_a_libpython_it_has_not_started_gets_that_one(
@@ -90,12 +96,9 @@ def test_a_host_linked_with_a_libpython_it_has_not_started_gets_that_one(
     """Such a host (Py_IsInitialized() is 0) keeps its own library: loading the build
     interpreter's beside it would put two libpythons in one process."""
     exe = compile_host(tmp_path, link=(DEBIAN_LIBPYTHON,))
-    loop = ClosedLoop(regulator_fmu, plant_fmu, tmp_path)
-    proc = _host(exe, loop, tmp_path / "c.csv")
-    assert proc.returncode == 0, proc.stderr
+    log = _runs_as_the_reference(exe, regulator_fmu, plant_fmu, reference, tmp_path)
     assert re.search(rf"\[regulator 0 logStatusOK\] running on Python 3\.11\.\d+ from "
-                     rf"{DEBIAN_LIBPYTHON} \(linked into the host, home /usr\)", proc.stderr)
-    _same_as(reference, tmp_path / "c.csv")
+                     rf"{DEBIAN_LIBPYTHON} \(linked into the host, home /usr\)", log)
 
 
 def _libpython(version: tuple[int, int]) -> str:
@@ -114,12 +117,10 @@ def test_rov_fmu_python_runs_the_fmus_on_another_version(host_binary, regulator_
     """Every version the shim looks for (cosim.fmi.build.PYTHON_VERSIONS) runs the FMUs
     (the default plant needs no package)."""
     lib = _libpython(version)
-    loop = ClosedLoop(regulator_fmu, plant_fmu, tmp_path)
-    proc = _host(host_binary, loop, tmp_path / "c.csv", ROV_FMU_PYTHON=lib)
-    assert proc.returncode == 0, proc.stderr
+    log = _runs_as_the_reference(host_binary, regulator_fmu, plant_fmu, reference, tmp_path,
+                                 ROV_FMU_PYTHON=lib)
     assert re.search(rf"running on Python {version[0]}\.{version[1]}\.\d+ from {lib} "
-                     r"\(ROV_FMU_PYTHON=", proc.stderr), proc.stderr
-    _same_as(reference, tmp_path / "c.csv")
+                     r"\(ROV_FMU_PYTHON=", log), log
 
 
 def test_another_version_never_gets_the_build_venvs_packages(host_binary, regulator_fmu,
@@ -139,12 +140,10 @@ def test_another_version_never_gets_the_build_venvs_packages(host_binary, regula
 
 def test_rov_fmu_python_may_name_an_executable(host_binary, regulator_fmu, plant_fmu,
                                                reference, tmp_path):
-    loop = ClosedLoop(regulator_fmu, plant_fmu, tmp_path)
-    proc = _host(host_binary, loop, tmp_path / "c.csv", elsewhere, ROV_FMU_PYTHON=DEBIAN_PYTHON)
-    assert proc.returncode == 0, proc.stderr
+    log = _runs_as_the_reference(host_binary, regulator_fmu, plant_fmu, reference, tmp_path,
+                                 elsewhere, ROV_FMU_PYTHON=DEBIAN_PYTHON)
     assert re.search(rf"running on Python 3\.11\.\d+ from {DEBIAN_LIBPYTHON} "
-                     rf"\(ROV_FMU_PYTHON={DEBIAN_PYTHON}, home /usr\)", proc.stderr), proc.stderr
-    _same_as(reference, tmp_path / "c.csv")
+                     rf"\(ROV_FMU_PYTHON={DEBIAN_PYTHON}, home /usr\)", log), log
 
 
 def test_rov_fmu_python_naming_a_venv_brings_its_site_packages(host_binary, regulator_fmu,
