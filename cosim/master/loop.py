@@ -38,6 +38,7 @@ from cosim.results import SIGNALS, RunStatus
 __all__ = ["BLOCK", "Recorder", "Stop", "Wiring", "run_loop", "wire"]
 
 BLOCK = 10_000  # steps per block: per CSV flush, per progress report
+_COLUMN = {name: i for i, name in enumerate(SIGNALS)}  # a result row's column of each signal
 
 
 class Recorder(Protocol):
@@ -100,7 +101,6 @@ def wire(reg: FmuInstance, pl: FmuInstance, reg_opt: list[str], pl_opt: list[str
     def optional(fmu, name, present, ctype):
         return (vrs(fmu, [name]) if present else None), (ctype * 1)()
 
-    col = {name: i for i, name in enumerate(SIGNALS)}
     reg_in_names = ["y_g", "y"] + [x for x in ("v", "y_g_dot", "y_g_ddot") if x in reg_opt]
     i_v, i_rate, i_acc = (reg_in_names.index(x) if x in reg_in_names else None
                           for x in ("v", "y_g_dot", "y_g_ddot"))
@@ -115,7 +115,7 @@ def wire(reg: FmuInstance, pl: FmuInstance, reg_opt: list[str], pl_opt: list[str
         vrs(pl, ["y", "v"] if i_v is not None else ["y"]),
         *optional(pl, "F_p", "F_p" in pl_opt, c_double),
         *optional(pl, "tether_overload", "tether_overload" in pl_opt, c_int),
-        [col[x] for x in reg_real], [col[x] for x in pl_state])
+        [_COLUMN[x] for x in reg_real], [_COLUMN[x] for x in pl_state])
 
 
 # The C structures of steploop.c, field for field.
@@ -165,7 +165,6 @@ def _spec(reg: FmuInstance, pl: FmuInstance, w: Wiring, config: RunConfig,
     p_set, p_get, p_getb, p_step, pc = pl.raw
     reg_cols, pl_cols = (np.array(c, dtype=np.int_) for c in (w.reg_cols, w.pl_cols))
     keep += [reg_cols, pl_cols]
-    col = {name: i for i, name in enumerate(SIGNALS)}
 
     def fn(pointer):
         return ctypes.cast(pointer, ctypes.c_void_p).value
@@ -180,7 +179,7 @@ def _spec(reg: FmuInstance, pl: FmuInstance, w: Wiring, config: RunConfig,
         _address(w.pl_state_vr), _address(w.pl_y_vr), _address(w.pl_state_val),
         len(w.pl_state_vr), len(w.pl_y_vr), _address(w.fp_vr), _address(w.fp_val),
         _address(w.ovl_vr), _address(w.ovl_val), _address(reg_cols), _address(pl_cols),
-        len(SIGNALS), col["time"], col["y_g"], col["saturated"], col["F_p"], col["y_m"],
+        len(SIGNALS), *(_COLUMN[x] for x in ("time", "y_g", "saturated", "F_p", "y_m")),
         config.t0, config.dt, config.steps, config.decimation,
         int(config.coupling == "jacobi"), ctypes.addressof(stopping.flag()))
 
