@@ -164,12 +164,17 @@ def _tune(args: argparse.Namespace) -> int:
                 if name not in valid:
                     raise CliError(f"plant has no parameter {name!r}; valid names: "
                                    f"{', '.join(sorted(valid))}")
+            from cosim.regulators import plain_parameters
+
             try:
-                values = {k: float(v) for k, v in overrides.items()}
+                params = plain_parameters(RovParameters, overrides)
             except ValueError:
                 raise CliError(f"--set plant.*: not a number in {overrides}") from None
-            model = RovModel(RovParameters(**values))
-            result = tune_from_map(model.dydu, **criteria)
+            model = RovModel(params)
+            # The propeller overrun by the flow (its thrust against the command: low
+            # command, fast motion along it) is outside the law's domain, like the dead
+            # zone: d y''/d u there vanishes or turns.
+            result = tune_from_map(model.dydu, where=model.thrust_follows, **criteria)
         elif args.alpha2 is not None:
             result = tune(tuple(args.alpha2), **criteria)
         else:
@@ -181,6 +186,9 @@ def _tune(args: argparse.Namespace) -> int:
         return 0
     source = "plant model dy''/du" if args.plant else "given range"
     print(f"alpha2 in [{result.alpha2_min:.4g}, {result.alpha2_max:.4g}] s^2/m ({source})")
+    if result.excluded:
+        print(f"  ({100 * result.excluded:.1f} % of the (u, v) grid left out: the thrust "
+              "opposes the command there, the propeller overrun by the flow)")
     print(f"k in [{result.k_min:.4g}, {result.k_max:.4g}] 1/m  (criterion 13)")
     print(f"k = {result.k:.4g} 1/m")
     print(f"h = {result.h:.3g} 1/s  (criterion 14, zeta = {result.zeta:g})")

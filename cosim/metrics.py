@@ -11,8 +11,10 @@ segment of one sample. In each segment, with ``s`` the sign of the error at its 
   counts too);
 * settling: the last instant ``|e|`` exceeds the band, 2 % of the initial error of the
   segment (at least 1 mm), measured from the segment start. A segment whose error is
-  still outside the band at its last two samples has not settled: the run's settling
-  time is then ``None`` (JSON null, "never" in tables);
+  still outside the band at its last two samples has not settled, nor has one whose task
+  moves (harmonic: a tracked task has no settled value; its error may pass through the
+  band just before the run ends): the run's settling time is then ``None`` (JSON null,
+  "never" in tables);
 * tracking window: from the settling instant to the end of the segment; a segment that
   never settles (a task the loop follows with a persistent lag) starts its window where
   the first overshoot lobe ends, at the second sign change of the error. RMS and max
@@ -118,8 +120,14 @@ class _Segment:
         self.after_lobe = _Window()  # window of a segment that never settles
         self.t_last = t_start
         self.e_last = 0.0
+        self.y_g0: float | None = None  # the task's first value in the segment
+        self.moving = False  # the task changed within the segment
 
-    def feed(self, t: np.ndarray, e: np.ndarray) -> None:
+    def feed(self, t: np.ndarray, e: np.ndarray, y_g: np.ndarray) -> None:
+        if self.y_g0 is None:
+            self.y_g0 = float(y_g[0])
+        if not self.moving and bool(np.any(y_g != self.y_g0)):
+            self.moving = True
         if self.s == 0.0:
             if self.pending is not None:
                 t, e = np.concatenate((self.pending[0], t)), np.concatenate((self.pending[1], e))
@@ -172,7 +180,7 @@ class _Segment:
         if self.n < 2:
             return None
         i_settle = self.last_out + 1
-        settled = i_settle < self.n - 1
+        settled = i_settle < self.n - 1 and not self.moving
         t_settle = self.t_last if self.need_t_settle else self.t_settle
         return {
             "settling": t_settle - self.t_start,
@@ -223,7 +231,7 @@ class MetricsAccumulator:
             if c > start:
                 if self._seg is None:
                     self._seg = _Segment(float(t[start]))
-                self._seg.feed(t[start:c], e[start:c])
+                self._seg.feed(t[start:c], e[start:c], y_g[start:c])
             if c < len(t):
                 self._close_segment()
                 self._seg = _Segment(float(t[c]))

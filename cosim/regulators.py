@@ -59,6 +59,9 @@ def plain_parameters(params_cls: type, values: dict) -> object:
         spec = declared[name][0] if name in declared else None
         if spec is not None and spec.boolean:
             out[name] = raw if isinstance(raw, bool) else str(raw).lower() in ("true", "1")
+        elif spec is not None and spec.integer:
+            number = float(raw)
+            out[name] = int(number) if number.is_integer() else number  # refused later
         else:
             out[name] = float(raw)
     return params_cls(**out)

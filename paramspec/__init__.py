@@ -63,6 +63,7 @@ class Spec:
     hi_open: bool = False
     choices: tuple[float, ...] | None = None
     boolean: bool = False
+    integer: bool = False
 
     def valid_text(self) -> str:
         """The valid range, in interval notation."""
@@ -81,6 +82,8 @@ class Spec:
         if self.boolean:
             return isinstance(value, bool)
         if not isinstance(value, int | float) or isinstance(value, bool):
+            return False
+        if self.integer and not isinstance(value, int):
             return False
         if not math.isfinite(value):
             return False
@@ -102,7 +105,8 @@ def param(
     le: float | None = None,
     choices: tuple[float, ...] | None = None,
 ) -> Any:
-    """A dataclass field that carries its :class:`Spec`; a bool default makes a switch."""
+    """A dataclass field that carries its :class:`Spec`; a bool default makes a switch, an
+    int default an Integer (an FMU's Integer parameter, no unit)."""
     spec = Spec(
         unit=unit,
         description=description,
@@ -112,6 +116,7 @@ def param(
         hi_open=lt is not None,
         choices=choices,
         boolean=isinstance(default, bool),
+        integer=isinstance(default, int) and not isinstance(default, bool),
     )
     return field(default=default, metadata={"spec": spec})
 
@@ -241,7 +246,7 @@ class SlaveSpec:
         out = {s.name: s.unit for s in self.signals if s.type == "Real"}
         if self.parameters is not None:
             out |= {n: spec.unit for n, (spec, _) in specs(self.parameters).items()
-                    if not spec.boolean}
+                    if not (spec.boolean or spec.integer)}
         return out
 
     def ranges(self) -> dict[str, tuple[float | None, float | None]]:

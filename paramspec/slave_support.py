@@ -64,8 +64,9 @@ def register_parameters(slave: Fmi2Slave, params_cls: type) -> list[str]:
     """
     names = []
     for name, (spec, default) in specs(params_cls).items():
-        kind = Boolean if spec.boolean else Real
-        setattr(slave, name, bool(default) if spec.boolean else float(default))
+        kind = Boolean if spec.boolean else Integer if spec.integer else Real
+        setattr(slave, name, bool(default) if spec.boolean
+                else int(default) if spec.integer else float(default))
         slave.register_variable(
             kind(
                 name,

@@ -37,23 +37,24 @@ __all__ = ["OperatingPoint", "PropulsionParameters", "Thruster"]
 
 @dataclass(frozen=True)
 class PropulsionParameters:
-    """Constants of the thruster (fitted to Table-1's thrust range, see docs/model.md)."""
+    """Constants of the thruster (fitted to Table-1's thrust range with bounds on its operating
+    point: :mod:`cosim.study.thruster_fit`, docs/model.md)."""
 
     k_u: float = param(310.0, "V", "driver gain: motor voltage per unit control", gt=0.0)
-    R_a: float = param(19.786, "Ohm", "armature resistance", gt=0.0)
-    k_e: float = param(0.25001, "V.s/rad", "back-EMF constant (= torque constant)", gt=0.0)
-    b_m: float = param(1.7464e-5, "N.m.s/rad", "viscous loss of the liquid-filled motor", ge=0.0)
-    tau_f: float = param(0.35944, "N.m", "seal friction torque (dead zone)", ge=0.0)
-    N_g: float = param(1.0510, "1", "gear ratio, motor speed / propeller speed", gt=0.0)
-    D_p: float = param(0.34997, "m", "propeller diameter", gt=0.0)
-    K_T0: float = param(0.59998, "1", "thrust coefficient at J = 0, ahead", gt=0.0)
-    K_T1: float = param(0.85706, "1", "thrust coefficient slope -dK_T/dJ, ahead", ge=0.0)
-    K_Q0: float = param(0.030295, "1", "torque coefficient at J = 0, ahead", gt=0.0)
-    K_Q1: float = param(0.027994, "1", "torque coefficient slope -dK_Q/dJ, ahead", ge=0.0)
-    K_T0r: float = param(0.41364, "1", "thrust coefficient at J = 0, astern", gt=0.0)
-    K_T1r: float = param(0.57781, "1", "thrust coefficient slope, astern", ge=0.0)
-    K_Q0r: float = param(0.034156, "1", "torque coefficient at J = 0, astern", gt=0.0)
-    K_Q1r: float = param(0.047068, "1", "torque coefficient slope, astern", ge=0.0)
+    R_a: float = param(51.067, "Ohm", "armature resistance", gt=0.0)
+    k_e: float = param(1.6835, "V.s/rad", "back-EMF constant (= torque constant)", gt=0.0)
+    b_m: float = param(5.1583e-4, "N.m.s/rad", "viscous loss of the liquid-filled motor", ge=0.0)
+    tau_f: float = param(0.028091, "N.m", "seal friction torque (dead zone)", ge=0.0)
+    N_g: float = param(2.2996, "1", "gear ratio, motor speed / propeller speed", gt=0.0)
+    D_p: float = param(0.30726, "m", "propeller diameter", gt=0.0)
+    K_T0: float = param(0.42952, "1", "thrust coefficient at J = 0, ahead", gt=0.0)
+    K_T1: float = param(0.70714, "1", "thrust coefficient slope -dK_T/dJ, ahead", ge=0.0)
+    K_Q0: float = param(0.068086, "1", "torque coefficient at J = 0, ahead", gt=0.0)
+    K_Q1: float = param(0.05696, "1", "torque coefficient slope -dK_Q/dJ, ahead", ge=0.0)
+    K_T0r: float = param(0.29227, "1", "thrust coefficient at J = 0, astern", gt=0.0)
+    K_T1r: float = param(0.50028, "1", "thrust coefficient slope, astern", ge=0.0)
+    K_Q0r: float = param(0.080388, "1", "torque coefficient at J = 0, astern", gt=0.0)
+    K_Q1r: float = param(0.030961, "1", "torque coefficient slope, astern", ge=0.0)
 
     def validate(self) -> None:
         """Raise :class:`paramspec.ParameterError` naming the first invalid constant."""

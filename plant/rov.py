@@ -22,7 +22,14 @@ from functools import lru_cache
 from paramspec import ParameterError, param, validate
 from plant.propulsion import PropulsionParameters, Thruster
 from plant.tether import TetherConfig, TetherTable
-from plant.tether_cache import cached_table
+from plant.tether_cache import cache_root, cached_table
+from plant.tether_dynamic import (
+    SEGMENTS_MAX,
+    SEGMENTS_MIN,
+    DynamicTether,
+    DynamicTetherConfig,
+)
+from plant.tether_dynamic import check as check_line
 
 __all__ = ["DT_INT_MIN", "SPEED_LIMIT", "RovModel", "RovParameters", "tether_table"]
 
@@ -66,11 +73,27 @@ class RovParameters:
     t_current: float = param(40.0, "s", "time the current speed changes by dv_wg")
     dt_int: float = param(0.001, "s", "largest internal RK4 step (at least 1e-5 s: below it a "
                           "1 ms step costs over 100 sub-steps)", ge=DT_INT_MIN, le=1.0)
+    # Appended (issue 13): earlier variables keep their value references.
+    towed: bool = param(True, "1", "the tether tows the ROV, carrying its horizontal drag "
+                        "(x_c follows from that balance); false: the ROV is held at x_c "
+                        "(the configuration before issue 13: not an equilibrium)")
+    A_x: float = param(0.25, "m2", "frontal area of the ROV (towed)", gt=0.0)
+    C_dx: float = param(1.2, "1", "horizontal drag coefficient of the ROV (towed)", gt=0.0)
+    trim_depth: float = param(10.0, "m", "depth at which the towed ROV is ballasted to hang "
+                              "at rest with no thrust (its net weight is the tether's pull "
+                              "there); 0 = no ballast", ge=0.0)
+    tether_model: int = param(0, "1", "0 = quasi-static tether (a table over depth), "
+                              "1 = dynamic lumped-mass line on MoorDyn v2", choices=(0, 1))
+    tether_segments: int = param(50, "1", "segments of the dynamic tether",
+                                 ge=SEGMENTS_MIN, le=SEGMENTS_MAX)
+    tether_dt: float = param(2.5e-4, "s", "internal step of the dynamic tether (at most "
+                             "0.5 of an axial wave's time along one segment)", gt=0.0)
+    tether_EA: float = param(1.0e6, "N", "axial stiffness of the dynamic tether", gt=0.0)
 
     def validate(self) -> None:
         """Raise :class:`paramspec.ParameterError` naming the first invalid parameter."""
         validate(self)
-        if not self.L_c > self.x_c:
+        if not self.towed and not self.L_c > self.x_c:
             raise ParameterError(
                 "L_c", self.L_c, f"(x_c = {self.x_c:g}, inf): longer than the straight "
                 "distance the tether must span", "m")
@@ -81,6 +104,12 @@ class RovParameters:
                     f"values giving water speed past the system v_vg - v_wg > 0 m/s (got {U:g})",
                     "m/s")
         depth = -self.y0
+        if self.tether_model == 1:
+            check_line(self.dynamic_tether())
+        if self.towed and self.trim_depth >= self.L_c:
+            raise ParameterError("trim_depth", self.trim_depth,
+                                 f"[0, L_c = {self.L_c:g}): shallower than the tether's length",
+                                 "m")
         if depth >= self.tether(self.U_before).taut_depth:
             raise ParameterError(
                 "y0", self.y0,
@@ -100,7 +129,27 @@ class RovParameters:
     def tether(self, U: float) -> TetherConfig:
         """The tether problem at water speed ``U`` (m/s)."""
         return TetherConfig(L_c=self.L_c, D_c=self.D_c, C_n=self.C_n, C_t=self.C_t,
-                            w_c=self.w_c, x_c=self.x_c, rho=self.rho, U=U)
+                            w_c=self.w_c, x_c=self.x_c, rho=self.rho, U=U,
+                            drag_x=self.drag_coefficient_x * U * U if self.towed else 0.0)
+
+    def trim_ballast(self) -> float:
+        """The towed ROV's ballast (N, positive up): minus the quasi-static tether's pull
+        at ``trim_depth`` in the flow at the start; 0 when held or ``trim_depth = 0``."""
+        if not (self.towed and self.trim_depth > 0.0):
+            return 0.0
+        return -tether_table(self.tether(self.U_before)).force(self.trim_depth)
+
+    @property
+    def drag_coefficient_x(self) -> float:
+        """``0.5 rho C_dx A_x`` (N s^2/m^2): the ROV's horizontal drag over the square of
+        the water's speed past it."""
+        return 0.5 * self.rho * self.C_dx * self.A_x
+
+    def dynamic_tether(self) -> DynamicTetherConfig:
+        """The dynamic tether's line and numerics."""
+        return DynamicTetherConfig(L_c=self.L_c, D_c=self.D_c, C_n=self.C_n, C_t=self.C_t,
+                                   w_c=self.w_c, rho=self.rho, EA=self.tether_EA,
+                                   segments=self.tether_segments, dt=self.tether_dt)
 
     def propulsion(self) -> PropulsionParameters:
         """Thruster constants with this plant's driver gain."""
@@ -133,12 +182,24 @@ class RovModel:
         (``u`` is held over a step; ``P_el`` at its two ends).
     overload : bool
         The tether force has exceeded ``F_break``.
+    ballast : float
+        Net weight added to trim the towed ROV at ``trim_depth`` (N, positive up, so
+        negative: it sinks the vehicle against the tether's pull); 0 when held. With the
+        dynamic tether, the quasi-static table's pull there times the ratio of the dynamic
+        line's settled force at the start to the table's (0.2 % at 10 m): exact when
+        ``trim_depth`` is the initial depth, the default, so the ROV starts at rest.
+
+    With ``tether_model = 1`` the tether is a :class:`plant.tether_dynamic.DynamicTether`:
+    each step advances it first from the state at the step's start, and the RK4 sub-steps
+    take the mean of its forces at the step's two ends (the step's impulse of a force
+    linear in time, exactly).
     """
 
     __slots__ = (
-        "E_el", "F_c", "F_h", "F_p", "I_a", "P_el", "P_shaft", "_F_b0", "_F_b1", "_c_h", "_dt",
-        "_eta", "_m0", "_m1", "_operating_point", "_t_cur", "_t_pay", "_tab0", "_tab1",
-        "_thrust", "a", "n_p", "overload", "params", "t", "u", "v", "y",
+        "E_el", "F_c", "F_h", "F_p", "I_a", "P_el", "P_shaft", "_F_b0", "_F_b1", "_F_step",
+        "_c_h", "_dt", "_dyn", "_eta", "_m0", "_m1", "_operating_point", "_t_cur", "_t_pay",
+        "_tab0", "_tab1", "_thrust", "a", "ballast", "n_p", "overload", "params", "t", "u",
+        "v", "y",
     )
 
     def __init__(self, params: RovParameters | None = None) -> None:
@@ -146,23 +207,43 @@ class RovModel:
         p.validate()
         thruster = Thruster(p.propulsion(), rho=p.rho)
         self._thrust, self._operating_point = thruster.force, thruster.operating_point
-        self._tab0 = tether_table(p.tether(p.U_before)).force
+        table = tether_table(p.tether(p.U_before))
+        self._tab0 = table.force
         self._tab1 = (tether_table(p.tether(p.U_after)).force if p.dv_wg != 0.0
                       else self._tab0)
         self._c_h = 0.5 * p.rho * p.k_h * p.S
-        self._F_b0 = p.F_b
-        self._F_b1 = p.F_b - p.W_payload
+        self.ballast = p.trim_ballast()
+        self._F_b0 = p.F_b + self.ballast
+        self._F_b1 = self._F_b0 - p.W_payload
         self._eta = p.eta_T
         self._m0 = p.m
         self._m1 = p.m + p.m_payload
         self._t_pay = p.t_payload
         self._t_cur = p.t_current
         self._dt = p.dt_int
+        self._dyn = None
+        self._F_step = 0.0
+        if p.tether_model == 1:
+            self._dyn = self._new_line(table.offset(-p.y0))
+            if self.ballast != 0.0:  # trimmed on the line's own rest force at the start
+                self.ballast *= self._dyn.F_c / table.force(-p.y0)
+                self._F_b0 = p.F_b + self.ballast
+                self._F_b1 = self._F_b0 - p.W_payload
         self.reset()
+
+    def _new_line(self, x0: float) -> DynamicTether:
+        p = self.params
+        root = cache_root()
+        return DynamicTether(p.dynamic_tether(), x0, -p.y0, p.U_before,
+                             cache=root / "moordyn" if root is not None else None,
+                             towed=(p.drag_coefficient_x, p.m) if p.towed else None)
 
     def reset(self, t0: float = 0.0) -> None:
         """Initial state ``(y0, v0)`` at time ``t0`` (s), zero input."""
         self.t = float(t0)
+        if self._dyn is not None and self._dyn.t > 0.0:  # a line that moved: settle anew
+            self._dyn.close()
+            self._dyn = self._new_line(self._dyn.x0)
         self.y = float(self.params.y0)
         self.v = float(self.params.v0)
         self.u = 0.0
@@ -177,6 +258,11 @@ class RovModel:
         self.evaluate()
         return clamped
 
+    def _accel_dynamic(self, y: float, v: float, t: float) -> float:
+        m, F_b = (self._m1, self._F_b1) if t >= self._t_pay else (self._m0, self._F_b0)
+        return (self._eta * self._thrust(self.u, v) - self._c_h * abs(v) * v + self._F_step
+                + F_b) / m
+
     def _accel(self, y: float, v: float, t: float) -> float:
         m, F_b = (self._m1, self._F_b1) if t >= self._t_pay else (self._m0, self._F_b0)
         F_c = (self._tab1 if t >= self._t_cur else self._tab0)(-y)
@@ -189,7 +275,10 @@ class RovModel:
         F, self.n_p, self.I_a, self.P_el, self.P_shaft = self._operating_point(self.u, v)
         self.F_p = self._eta * F
         self.F_h = -self._c_h * abs(v) * v
-        self.F_c = (self._tab1 if t >= self._t_cur else self._tab0)(-y)
+        if self._dyn is None:
+            self.F_c = (self._tab1 if t >= self._t_cur else self._tab0)(-y)
+        else:
+            self.F_c = self._dyn.F_c
         m, F_b = (self._m1, self._F_b1) if t >= self._t_pay else (self._m0, self._F_b0)
         self.a = (self.F_p + self.F_h + self.F_c + F_b) / m
         if abs(self.F_c) > self.params.F_break and self.divergence() is None:
@@ -205,6 +294,12 @@ class RovModel:
         h = H / n
         y, v = self.y, self.v
         f = self._accel
+        if self._dyn is not None:
+            f = self._accel_dynamic
+            if t >= self._t_cur:
+                self._dyn.set_flow(self.params.U_after)
+            F_start = self._dyn.F_c
+            self._F_step = 0.5 * (F_start + self._dyn.advance(H, -y, v))
         for j in range(n):
             ts = t + j * h
             k1v = f(y, v, ts)
@@ -244,6 +339,12 @@ class RovModel:
     def thruster_force(self, u: float, v: float = 0.0) -> float:
         """Thrust ``eta_T F_p(v, u)`` (N) at control ``u`` (1) and speed ``v`` (m/s)."""
         return self._eta * self._thrust(u, v)
+
+    def thrust_follows(self, u: float, v: float) -> bool:
+        """Whether the thrust at control ``u`` (1) and speed ``v`` (m/s) has the command's
+        sign (False inside the dead zone, and where the flow along the thrust overruns the
+        propeller: the linear open-water curves' advance ratio beyond zero thrust)."""
+        return self._thrust(u, v) * u > 0.0
 
     def dydu(self, u: float, v: float, du: float = 1e-6) -> float:
         """d y''/d u (m/s^2 per unit of u) of the nominal plant at ``(u, v)``."""

@@ -6,7 +6,11 @@ before the first step. One ``doStep`` of any size integrates with RK4 sub-steps 
 most ``dt_int`` with ``u`` held. ``u`` outside [-1, 1] is clamped and reported once in the
 log; a non-finite ``u`` is an error. A state that diverges (non-finite or absurd) fails
 the step with a message saying so; exceeding ``F_break`` sets ``tether_overload`` and
-fails the step.
+fails the step. With ``tether_model = 1`` the tether is MoorDyn's lumped-mass line
+(:mod:`plant.tether_dynamic`): a setting it cannot run stably is refused when
+initialization ends, a line that goes unstable fails the step with a message saying so,
+and a Python without a working ``moordyn`` says so at instantiation (``tether_model = 0``
+needs nothing of it).
 
 The module's file name is unique to this FMU (see slave_regulator.py).
 """
@@ -30,6 +34,7 @@ from paramspec.slave_support import (
 from plant.rov import RovModel, RovParameters
 from plant.signals import SIGNALS
 from plant.tether import TetherSolveError
+from plant.tether_dynamic import DynamicTetherError, moordyn_problem
 
 #: What the FMU declares; read by the adapter and by the build. Setting ``u`` changes
 #: the thrust, the acceleration and the thruster's operating point at once; the state,
@@ -38,7 +43,8 @@ from plant.tether import TetherSolveError
 SLAVE = SlaveSpec(RovParameters, SIGNALS, feedthrough={
                       name: ("u",) for name in ("F_p", "a", "n_p", "I_a", "P_el", "P_shaft")},
                   requires={"scipy": "only for a heavy tether, w_c > 0, whose shallow nodes "
-                                     "are shot"})
+                                     "are shot",
+                            "moordyn": "only for the dynamic tether, tether_model = 1"})
 
 
 @support.fast_access
@@ -46,7 +52,7 @@ class RovPlant(Fmi2Slave):
     author = "rov-lfm-cosim"
     description = (
         "Vertical motion of a tethered ROV (paper eq. 21): DC-motor thruster, body drag and a "
-        "quasi-static towed tether"
+        "towed tether, quasi-static or dynamic (MoorDyn)"
     )
 
     def __init__(self, **kwargs):
@@ -58,6 +64,10 @@ class RovPlant(Fmi2Slave):
         self._failed = None
         self._initialized = False
         self._clamp_reported = False
+        self._moordyn = moordyn_problem(full=False)
+        if self._moordyn is not None:
+            self.log(f"{self._moordyn}. {support.running_python()}; tether_model = 0 needs "
+                     "nothing of it", Fmi2Status.warning)
 
     #: The model's attributes behind the outputs, in their registration order.
     _model_outputs = operator.attrgetter(*(
@@ -81,8 +91,11 @@ class RovPlant(Fmi2Slave):
 
     def exit_initialization_mode(self):
         try:
-            self._model = RovModel(params_from(self, RovParameters))
-        except (ParameterError, TetherSolveError) as exc:
+            params = params_from(self, RovParameters)
+            if params.tether_model == 1 and self._moordyn is not None:
+                raise DynamicTetherError(f"{self._moordyn}. {support.running_python()}")
+            self._model = RovModel(params)
+        except (ParameterError, TetherSolveError, DynamicTetherError) as exc:
             self._failed = str(exc)
             if isinstance(exc.__cause__, ImportError):
                 self._failed += f". {support.running_python()}"
@@ -112,7 +125,12 @@ class RovPlant(Fmi2Slave):
             log_error(self, f"communication step size {step_size!r} s is invalid: valid is (0, inf)")
             return False
         model = self._model
-        model.advance(current_time, step_size)
+        try:
+            model.advance(current_time, step_size)
+        except DynamicTetherError as exc:
+            self._failed = str(exc)
+            log_error(self, self._failed)
+            return False
         diverged = model.divergence()
         if diverged is not None:
             self._failed = diverged

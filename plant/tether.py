@@ -1,7 +1,9 @@
 """Quasi-static towed tether: vertical force on the ROV from a two-point boundary problem.
 
-The tether runs from the vessel's stern (origin) to the ROV, held ``x_c`` behind the stern
-at depth ``d = -y``; water passes the whole system at ``U = v_vg - v_wg``. Along the arc
+The tether runs from the vessel's stern (origin) to the ROV at depth ``d = -y``, held
+``x_c`` behind the stern, or, towed (``drag_x > 0``), wherever the line's pull forward at
+the ROV balances the ROV's horizontal drag ``drag_x`` (its distance ``x_rov`` then follows
+from the solution); water passes the whole system at ``U = v_vg - v_wg``. Along the arc
 ``s`` from the stern, with tension ``T`` and angle ``theta`` of the tangent from the
 horizontal (aft positive, up positive), Morison drag per metre, normal
 ``0.5 rho C_n D_c |U_n| U_n`` and tangential ``0.5 rho C_t pi D_c |U_t| U_t``, and wet
@@ -50,11 +52,19 @@ class TetherConfig:
     x_c: float = 45.0  # m, horizontal distance stern -> ROV
     rho: float = 1025.0  # kg/m^3
     U: float = 2.5  # m/s, water speed past the system, v_vg - v_wg
+    #: N, the ROV's horizontal drag, carried by the tether (towed); 0: held at x_c
+    drag_x: float = 0.0
+
+    @property
+    def towed(self) -> bool:
+        """True when the tether carries the ROV's drag and ``x_c`` follows from it."""
+        return self.drag_x > 0.0
 
     @property
     def taut_depth(self) -> float:
-        """Depth (m) at which the tether is a straight line from stern to ROV."""
-        return math.sqrt(self.L_c**2 - self.x_c**2)
+        """Depth (m) at which the tether is a straight line from stern to ROV (towed: the
+        depth where it would hang straight down, ``L_c``)."""
+        return self.L_c if self.towed else math.sqrt(self.L_c**2 - self.x_c**2)
 
 
 @dataclass(frozen=True)
@@ -68,6 +78,7 @@ class TetherSolution:
     tension_stern: float  # N
     theta_stern: float  # rad
     tension_min: float  # N, lowest tension along the line
+    x_rov: float = math.nan  # m, horizontal distance stern -> ROV (x_c when held there)
 
 
 def _rhs_factory(cfg: TetherConfig):
@@ -122,10 +133,13 @@ def solve_tether(
 
     rhs = _rhs_factory(cfg)
     if guess is None:
-        guess = (1000.0 * cfg.U**2, math.atan2(-depth, cfg.x_c))
+        x = math.sqrt(max(cfg.L_c**2 - depth**2, 0.0)) if cfg.towed else cfg.x_c
+        guess = (max(1000.0 * cfg.U**2, cfg.drag_x), math.atan2(-depth, x))
 
     def miss(p):
         end = _shoot(cfg, rhs, p[0], p[1])[0]
+        if cfg.towed:  # the line's pull forward at the ROV balances its drag
+            return [end[0] * math.cos(end[1]) / cfg.drag_x - 1.0, end[3] + depth]
         return [end[2] - cfg.x_c, end[3] + depth]
 
     try:
@@ -134,7 +148,8 @@ def solve_tether(
     except (ValueError, OverflowError, ZeroDivisionError) as exc:  # a trial line went slack
         raise TetherSolveError(
             f"tether equilibrium at depth {depth:g} m did not converge ({exc})") from None
-    err = math.hypot(end[2] - cfg.x_c, end[3] + depth)
+    err = math.hypot(cfg.L_c * miss(res.x)[0] if cfg.towed else end[2] - cfg.x_c,
+                     end[3] + depth)
     if not res.success and err > 1e-6:
         raise TetherSolveError(
             f"tether equilibrium at depth {depth:g} m did not converge (miss {err:.3g} m)"
@@ -143,7 +158,7 @@ def solve_tether(
     return TetherSolution(
         depth=depth, F_c=-T * math.sin(th), F_x=-T * math.cos(th), tension_rov=T,
         tension_stern=math.exp(res.x[0]), theta_stern=float(res.x[1]),
-        tension_min=tension_min,
+        tension_min=tension_min, x_rov=float(end[2]),
     )
 
 
@@ -163,15 +178,21 @@ class TetherTable:
     """
 
     __slots__ = ("_coef", "_dq", "_ds", "_dt", "_f_hi", "_f_lo", "_n", "_q0", "_slope_hi",
-                 "_slope_lo", "cfg", "d_max", "d_min", "depths", "forces")
+                 "_slope_lo", "_x_coef", "cfg", "d_max", "d_min", "depths", "forces", "offsets")
 
     D_S = 3.0  # m, depth scale of the slack part of the grid
     SLACK = 1e-3  # 1, least tension along the line over that at the ROV, for a node
+    #: 1, deepest node of a towed table over L_c: deeper, the line hangs nearly straight
+    #: down, where the straight-line guess fails and the force is beyond any thruster
+    TOWED_REACH = 0.95
 
     def __init__(self, cfg: TetherConfig, depths: list[float], forces: list[float],
-                 q0: float, dq: float) -> None:
+                 q0: float, dq: float, offsets: list[float] | None = None) -> None:
         self.cfg = cfg
         self.depths, self.forces = list(depths), list(forces)
+        # Horizontal distance stern -> ROV at each node (m): x_c, or the towed balance's.
+        self.offsets = list(offsets) if offsets is not None else [cfg.x_c] * len(depths)
+        self._x_coef = not_a_knot_spline(self.offsets, dq)
         self._dt = cfg.taut_depth
         self._ds = self.D_S
         self._q0, self._dq, self._n = q0, dq, len(depths)
@@ -213,7 +234,11 @@ class TetherTable:
         # In u = -ln(1 - d / d_taut), q = d_taut (1 - e^-u) / d_s + u is concave and
         # increasing, so Newton from the node before converges from below.
         qs, us = [q_of(d_min)], [-math.log1p(-d_min / dt)]
-        while us[-1] < 11.0:
+        u_end = 11.0
+        if cfg.towed:  # no deeper than where a straight line pulls F_max up, nor 0.95 L_c
+            reach = min(math.sin(math.atan(F_max / cfg.drag_x)), cls.TOWED_REACH)
+            u_end = min(u_end, -math.log1p(-reach))
+        while us[-1] < u_end:
             q, u = qs[-1] + q_step, us[-1]
             for _ in range(50):
                 step = (q - (-dt * math.expm1(-u) / ds + u)) / (dt * math.exp(-u) / ds + 1.0)
@@ -261,7 +286,8 @@ class TetherTable:
         keep = [i for i in range(len(qs)) if i == 0 or sols[i - 1].F_c <= F_max]
         depths = [sols[i].depth for i in keep]
         forces = [sols[i].F_c for i in keep]
-        return cls(cfg, depths, forces, qs[0], q_step)
+        offsets = [sols[i].x_rov if cfg.towed else cfg.x_c for i in keep]
+        return cls(cfg, depths, forces, qs[0], q_step, offsets)
 
     @property
     def q0(self) -> float:
@@ -272,6 +298,17 @@ class TetherTable:
     def dq(self) -> float:
         """Grid spacing (1)."""
         return self._dq
+
+    def offset(self, depth: float) -> float:
+        """Horizontal distance stern -> ROV (m) at ``depth`` (m): ``x_c`` when the ROV is
+        held there, the towed balance's otherwise (constant beyond the nodes)."""
+        depth = min(max(depth, self.d_min), self.d_max)
+        q = depth / self._ds - math.log1p(-depth / self._dt)
+        x = (q - self._q0) / self._dq
+        i = min(max(int(x), 0), self._n - 2)
+        c3, c2, c1, c0 = self._x_coef[i]
+        t = (x - i) * self._dq
+        return ((c3 * t + c2) * t + c1) * t + c0
 
     def force(self, depth: float) -> float:
         """Vertical tether force on the ROV (N, positive up) at ``depth`` (m, positive down)."""
@@ -338,7 +375,9 @@ class _ShapeFamily:
         self.cfg = cfg
         self._qn = 0.5 * cfg.rho * cfg.C_n * cfg.D_c * cfg.U * abs(cfg.U)
         self._qt = 0.5 * cfg.rho * cfg.C_t * math.pi * cfg.D_c * cfg.U * abs(cfg.U)
-        self.theta_taut = math.atan2(-cfg.taut_depth, cfg.x_c)
+        # Integrated from here both ways; towed, from the straight line at half the length.
+        self.theta_taut = (-math.pi / 6.0 if cfg.towed
+                           else math.atan2(-cfg.taut_depth, cfg.x_c))
         if self._D(self.theta_taut) == 0.0:
             raise TetherSolveError(
                 "the tether carries no normal load (C_n = 0 and w_c = 0): no equilibrium "
@@ -405,7 +444,8 @@ class _ShapeFamily:
         sol = TetherSolution(depth=depth, F_c=-T_rov * math.sin(thL),
                              F_x=-T_rov * math.cos(thL), tension_rov=T_rov,
                              tension_stern=math.exp(ln_lam + v0[0]), theta_stern=th0,
-                             tension_min=math.exp(ln_lam + self.lowest_H(th0, thL)))
+                             tension_min=math.exp(ln_lam + self.lowest_H(th0, thL)),
+                             x_rov=math.exp(ln_lam) * (vL[2] - v0[2]))
         return sol, p
 
     def lowest_H(self, a: float, b: float) -> float:
@@ -423,8 +463,9 @@ class _ShapeFamily:
     def _newton(self, depth: float, p: tuple[float, float, float], *, exact: bool,
                 tol: float, iterations: int):
         """Damped Newton on the three conditions (length, x and z of the ROV end, over
-        ``L_c``); returns the last ``p``, its largest residual and the family's values
-        at its two angles (the residual is ``inf`` if ``p`` left the angles' range)."""
+        ``L_c``; towed, the line's horizontal pull at the ROV over ``drag_x`` instead of
+        x); returns the last ``p``, its largest residual and the family's values at its
+        two angles (the residual is ``inf`` if ``p`` left the angles' range)."""
         cfg, L = self.cfg, self.cfg.L_c
         target = (L, cfg.x_c, -depth)
         miss, values = math.inf, None
@@ -436,6 +477,9 @@ class _ShapeFamily:
             v0, vL = values = self.values(th0, exact), self.values(thL, exact)
             delta = [vL[k] - v0[k] for k in (1, 2, 3)]
             res = [(lam * delta[k] - target[k]) / L for k in range(3)]
+            if cfg.towed:
+                pull = lam * math.exp(vL[0]) * math.cos(thL)
+                res[1] = pull / cfg.drag_x - 1.0
             miss = max(abs(r) for r in res)
             if miss < tol or it == iterations:
                 break
@@ -445,6 +489,10 @@ class _ShapeFamily:
                                                                math.sin(thL))
             jac = [[lam * delta[k] / L, -lam * a0 * dir0[k] / L, lam * aL * dirL[k] / L]
                    for k in range(3)]
+            if cfg.towed:
+                h1 = self._E(thL) / self._D(thL)  # dH/dtheta at the ROV
+                jac[1] = [pull / cfg.drag_x, 0.0,
+                          pull * (h1 - math.tan(thL)) / cfg.drag_x]
             step = _solve3(jac, [-r for r in res])
             # Damped: a full step far from the solution may leave the angles' range.
             scale = min(1.0, 0.2 / max(abs(step[1]), abs(step[2]), 1e-300),
@@ -457,6 +505,12 @@ class _ShapeFamily:
         normal load ``q`` per metre a chord ``c`` with tension ``T`` has an extra length
         ``q^2 c^3 / (24 T^2)`` and turns by ``q c / T``."""
         cfg = self.cfg
+        if cfg.towed:  # a straight line pulling the drag: nearly so at any depth
+            theta = -math.asin(min(depth / cfg.L_c, 1.0 - 1e-12))
+            T = cfg.drag_x / math.cos(theta)
+            turn = self._D(theta) * cfg.L_c / T  # the flow bows it aft a little
+            return (math.log(T) - self.values(theta - 0.5 * turn)[0], theta + 0.5 * turn,
+                    theta - 0.5 * turn)
         c = math.hypot(cfg.x_c, depth)
         theta = math.atan2(-depth, cfg.x_c)
         q = self._D(theta)

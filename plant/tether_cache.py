@@ -79,13 +79,15 @@ def load(cfg: TetherConfig, folder: Path) -> TetherTable | None:
         record = json.loads(entry_path(cfg, folder).read_text())
         if record["version"] != CODE_VERSION or record["config"] != asdict(cfg):
             return None
-        depths, forces, q0, dq = (record[k] for k in ("depths", "forces", "q0", "dq"))
-        numbers = [q0, dq, *depths, *forces]
-        if (len(depths) != len(forces) or len(depths) < 4 or dq <= 0.0
+        depths, forces, offsets, q0, dq = (record[k] for k in ("depths", "forces", "offsets",
+                                                                "q0", "dq"))
+        numbers = [q0, dq, *depths, *forces, *offsets]
+        if (len(depths) != len(forces) or len(offsets) != len(depths) or len(depths) < 4
+                or dq <= 0.0
                 or not all(isinstance(x, float) and math.isfinite(x) for x in numbers)
                 or any(b <= a for a, b in pairwise(depths))):
             return None
-        return TetherTable(cfg, depths, forces, q0, dq)
+        return TetherTable(cfg, depths, forces, q0, dq, offsets)
     except (OSError, ValueError, KeyError, TypeError):
         return None
 
@@ -93,7 +95,8 @@ def load(cfg: TetherConfig, folder: Path) -> TetherTable | None:
 def store(table: TetherTable, folder: Path) -> None:
     """Write ``table``'s entry into ``folder`` (atomically; any failure is ignored)."""
     record = {"version": CODE_VERSION, "config": asdict(table.cfg), "q0": table.q0,
-              "dq": table.dq, "depths": table.depths, "forces": table.forces}
+              "dq": table.dq, "depths": table.depths, "forces": table.forces,
+              "offsets": table.offsets}
     tmp = None
     try:
         folder.mkdir(parents=True, exist_ok=True)

@@ -39,7 +39,9 @@ class InverseParameters:
     eta_T: float = param(1.0, "1", "model: thrust efficiency factor", gt=0.0, le=2.0)
     L_c: float = param(50.0, "m", "model: released tether length", gt=0.0)
     v_wg: float = param(-1.0, "m/s", "model: water (current) speed over ground")
-    F_b: float = param(0.0, "N", "model: net buoyancy, positive up")
+    F_b: float = param(0.0, "N", "model: net buoyancy beyond the ballast, positive up")
+    towed: bool = param(True, "1", "model: the ROV towed and ballasted at 10 m (false: held "
+                        "at x_c, no ballast)")
 
     def validate(self) -> None:
         """Raise :class:`paramspec.ParameterError` naming the first invalid parameter."""
@@ -50,7 +52,7 @@ class InverseParameters:
     def model(self) -> RovParameters:
         """The plant parameters the controller believes in."""
         return RovParameters(m=self.m, eta_T=self.eta_T, L_c=self.L_c, v_wg=self.v_wg,
-                             F_b=self.F_b)
+                             F_b=self.F_b, towed=self.towed)
 
 
 class InverseDynamics:
@@ -81,7 +83,8 @@ class InverseDynamics:
         self._inverse = Thruster(model.propulsion(), rho=model.rho).control_for
         self._tether = tether_table(model.tether(model.U_before)).force
         self._c_h = 0.5 * model.rho * model.k_h * model.S
-        self._m, self._eta, self._F_b = model.m, model.eta_T, model.F_b
+        self._m, self._eta = model.m, model.eta_T
+        self._F_b = model.F_b + model.trim_ballast()
         self._tr1, self._tr2 = 2.0 / p.T_r, 1.0 / (p.T_r * p.T_r)
         self._lo, self._hi = float(p.u_min), float(p.u_max)
         self.reset()

@@ -10,10 +10,12 @@ Discrete form at ``T_delta`` (explicit Euler, like the LFM law)::
     y_f  += d T_delta                          first-order filter, time constant T_f
 
 Tuning rule (:func:`tune_pid`): pole placement on the double integrator ``y'' = b u``,
-with ``b = d y''/d u`` of the nominal plant at its hover point, all three closed-loop
-poles at ``-1/T_c``, and the derivative filter ``T_f = T_d / N`` with ``T_d = K_d/K_p``.
-The defaults are that rule for the nominal ROV hovering at 10 m (``u = -0.397``,
-``b = 1.392 m/s^2``), ``T_c = T_r/2 = 1 s`` (a triple pole twice as fast as the LFM
+all three closed-loop poles at ``-1/T_c``, and the derivative filter ``T_f = T_d / N``
+with ``T_d = K_d/K_p``. The nominal ROV, towed and ballasted, hovers at 10 m with
+``u = 0``, where its thrust curve is flat (a motor's thrust grows as the square of its
+voltage), so ``b`` is the mean control effectiveness over the full command at rest,
+``(F_p(1, 0) - F_p(-1, 0)) / (2 m) = 1.655 m/s^2``, not the slope at hover. The defaults
+are that rule with ``T_c = T_r/2 = 1 s`` (a triple pole twice as fast as the LFM
 reference model's double pole) and ``N = 10``; ``tests/test_baselines.py`` recomputes
 them from the plant model.
 """
@@ -56,9 +58,9 @@ def tune_pid(b: float, T_c: float, N: float = 10.0) -> dict[str, float]:
 class PidParameters:
     """Gains and limits; defaults are :func:`tune_pid` for the nominal ROV at 10 m."""
 
-    K_p: float = param(2.155, "1/m", "proportional gain", ge=0.0)
-    K_i: float = param(0.7184, "1/(m.s)", "integral gain", ge=0.0)
-    K_d: float = param(2.155, "s/m", "derivative gain, on the measurement", ge=0.0)
+    K_p: float = param(1.813, "1/m", "proportional gain", ge=0.0)
+    K_i: float = param(0.6042, "1/(m.s)", "integral gain", ge=0.0)
+    K_d: float = param(1.813, "s/m", "derivative gain, on the measurement", ge=0.0)
     T_f: float = param(0.1, "s", "time constant of the derivative filter", gt=0.0)
     T_delta: float = param(0.001, "s", "control (quantisation) period", gt=0.0)
     u_min: float = param(-1.0, "1", "lower limit of the control signal")

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Iterable
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 
 from paramspec import ParameterError, RovError
 
@@ -69,6 +69,9 @@ class TuningResult:
     T_u_max, T_u_min : float
         Time constants of the control-function contour at the chosen k,
         sqrt(max|alpha_2|/k) and sqrt(min|alpha_2|/k) (s).
+    excluded : float
+        Share of a sampled domain left out of the alpha_2 range (1; 0 for a given range):
+        with :func:`tune_from_map`'s ``where``, e.g. where the propeller is overrun.
     """
 
     alpha2_min: float
@@ -85,6 +88,7 @@ class TuningResult:
     sigma: float
     T_u_max: float
     T_u_min: float
+    excluded: float = 0.0
 
     def as_dict(self) -> dict[str, float]:
         """Plain dict, for JSON."""
@@ -198,6 +202,7 @@ def alpha2_range_from_map(
     dydu: Callable[[float, float], float],
     u_grid: Iterable[float] = DEFAULT_U_GRID,
     v_grid: Iterable[float] = DEFAULT_V_GRID,
+    where: Callable[[float, float], bool] | None = None,
 ) -> tuple[float, float]:
     """Signed extremes of alpha_2 = 1 / (d y''/d u) over a grid.
 
@@ -208,6 +213,8 @@ def alpha2_range_from_map(
         and speed ``v`` (m/s).
     u_grid, v_grid : iterable of float
         Sample points; defaults are the paper's domain.
+    where : callable, optional
+        ``where(u, v)``: whether a point belongs to the domain (default: all do).
 
     Returns
     -------
@@ -224,6 +231,8 @@ def alpha2_range_from_map(
     sign = 0.0
     for u in u_grid:
         for v in vs:
+            if where is not None and not where(u, v):
+                continue
             g = float(dydu(u, v))
             if not math.isfinite(g) or g == 0.0:
                 raise InfeasibleTuningError(
@@ -252,10 +261,18 @@ def tune_from_map(
     *,
     u_grid: Iterable[float] = DEFAULT_U_GRID,
     v_grid: Iterable[float] = DEFAULT_V_GRID,
+    where: Callable[[float, float], bool] | None = None,
     **criteria: float,
 ) -> TuningResult:
     """Criteria (13), (14) from a plant's sampled map d y''/d u (u, v).
 
-    Keyword arguments other than the grids are those of :func:`tune`.
+    ``where(u, v)`` restricts the domain (see :func:`alpha2_range_from_map`); the share
+    it leaves out is the result's ``excluded``. Other keyword arguments are those of
+    :func:`tune`.
     """
-    return tune(alpha2_range_from_map(dydu, u_grid, v_grid), **criteria)
+    us, vs = list(u_grid), list(v_grid)
+    result = tune(alpha2_range_from_map(dydu, us, vs, where), **criteria)
+    if where is None:
+        return result
+    out = sum(not where(u, v) for u in us for v in vs)
+    return replace(result, excluded=out / (len(us) * len(vs)))

@@ -22,6 +22,7 @@ def open_slave(path, name="instance", parameters=None, start=0.0, messages=None,
     md = read_model_description(str(path))
     folder = extract(str(path))
     vr = {v.name: v.valueReference for v in md.modelVariables}
+    kind = {v.name: v.type for v in md.modelVariables}
     slave = FMU2Slave(guid=md.guid, unzipDirectory=folder,
                       modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
     callbacks = None
@@ -39,7 +40,12 @@ def open_slave(path, name="instance", parameters=None, start=0.0, messages=None,
         slave.setupExperiment(startTime=start)
         slave.enterInitializationMode()
         for key, value in (parameters or {}).items():
-            slave.setReal([vr[key]], [float(value)])
+            if kind[key] == "Integer":
+                slave.setInteger([vr[key]], [int(value)])
+            elif kind[key] == "Boolean":
+                slave.setBoolean([vr[key]], [bool(value)])
+            else:
+                slave.setReal([vr[key]], [float(value)])
         slave.exitInitializationMode()
         yield slave, vr
         slave.terminate()

@@ -12,7 +12,8 @@ its start:
   first crossed zero, to the end of the segment (the usual definition: an excursion
   inside the settling band counts too);
 * settling: the last instant ``|e|`` exceeds the band, 2 % of the initial error of the
-  segment (at least 1 mm), measured from the segment start;
+  segment (at least 1 mm), measured from the segment start; a segment whose task is not
+  one constant value (harmonic) never settles;
 * tracking window: from the settling instant to the end of the segment; a segment whose
   error never stays inside the band (a task the loop follows with a persistent lag)
   starts its window where the first overshoot lobe ends, at the second zero crossing of
@@ -71,7 +72,7 @@ def reference_metrics(t: np.ndarray, y_g: np.ndarray, y: np.ndarray, saturated: 
         crossed = np.flatnonzero(s * seg <= 0)
         if len(crossed):
             overshoot = max(overshoot, float(np.max(-s * seg[crossed[0]:])))
-        settled = i_settle < len(seg) - 1
+        settled = i_settle < len(seg) - 1 and bool(np.all(y_g[a:b] == y_g[a]))
         all_settled = all_settled and settled
         if settled:
             start = i_settle

@@ -80,7 +80,12 @@ def _init_with(f, **params):
     f.slave.setupExperiment(startTime=0.0)
     f.slave.enterInitializationMode()
     for name, value in params.items():
-        f.slave.setReal([f.vr[name]], [value])
+        if isinstance(value, bool):
+            f.slave.setBoolean([f.vr[name]], [value])
+        elif isinstance(value, int):
+            f.slave.setInteger([f.vr[name]], [value])
+        else:
+            f.slave.setReal([f.vr[name]], [value])
     f.slave.exitInitializationMode()
 
 
@@ -89,9 +94,13 @@ def _init_with(f, **params):
     ("Regulator", {"T_r": 0.0}, "T_r"), ("Regulator", {"T_delta": -0.001}, "T_delta"),
     ("Regulator", {"u_min": 1.0, "u_max": 1.0}, "u_min"), ("Regulator", {"sigma": 0.3}, "sigma"),
     ("Regulator", {"k": math.nan}, "k"),
-    ("RovPlant", {"m": 0.0}, "m"), ("RovPlant", {"L_c": 40.0}, "L_c"),
+    ("RovPlant", {"m": 0.0}, "m"), ("RovPlant", {"towed": False, "L_c": 40.0}, "L_c"),
     ("RovPlant", {"D_c": -0.02}, "D_c"), ("RovPlant", {"C_n": -1.0}, "C_n"),
-    ("RovPlant", {"rho": math.inf}, "rho"), ("RovPlant", {"y0": -25.0}, "y0"),
+    ("RovPlant", {"rho": math.inf}, "rho"), ("RovPlant", {"y0": -55.0}, "y0"),
+    ("RovPlant", {"towed": False, "y0": -25.0}, "y0"),
+    ("RovPlant", {"tether_model": 1, "tether_segments": 5}, "tether_segments"),
+    ("RovPlant", {"tether_model": 1, "tether_dt": 1e-3}, "tether_dt"),
+    ("RovPlant", {"tether_model": 3}, "tether_model"),
 ])
 def test_bad_parameter_is_an_error_that_names_it(fmu_dir, logged, fmu, params, name):
     f = logged(fmu_dir / f"{fmu}.fmu")
@@ -327,13 +336,14 @@ def test_cli_bad_input(tmp_path, regulator_fmu, plant_fmu, monkeypatch):
 def test_cli_failure_part_way_keeps_the_csv(tmp_path, regulator_fmu, plant_fmu):
     out = _cli("run", "--scenario", "step", "--duration", "60", "--no-plot", "--out",
                str(tmp_path), "--regulator", str(regulator_fmu), "--plant", str(plant_fmu),
-               "--set", "plant.F_break=60")
+               "--set", "plant.F_break=300")
     assert out.returncode == 1 and "Traceback" not in out.stderr
     assert "stopped at t = " in out.stderr and "tether overload" in out.stderr
     rows = np.loadtxt(tmp_path / "Regulator" / "step.csv", delimiter=",", skiprows=1)
     t_stop = float(out.stderr.split("stopped at t = ")[1].split()[0])
-    # 60 N is passed only below about 11 m, and the task first goes below 10 m at t = 25 s
-    # (its first descending step); 60 s is the run's end.
+    # 300 N is passed only below about 11.1 m (the towed line's 258 N at 10 m, 351 N at
+    # 12.5 m), and the task first goes below 10 m at t = 25 s (its first descending
+    # step); 60 s is the run's end.
     assert rows[-1, 0] == pytest.approx(t_stop) and 25.0 < t_stop < 60.0
 
 

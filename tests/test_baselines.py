@@ -18,14 +18,16 @@ from task.signals import Task
 
 
 def _hover(model: RovModel) -> float:
-    return brentq(lambda u: model.thruster_force(u, 0.0) + model.F_c, -1.0, -0.1)
+    """The control holding ``model`` at rest where it is (its net pull down there)."""
+    return brentq(lambda u: model.thruster_force(u, 0.0) + model.F_c + model.ballast,
+                  -1.0, -0.003)
 
 
 def test_pid_defaults_are_the_stated_rule_for_the_nominal_plant():
-    model = RovModel(RovParameters())  # at y0 = -10 m
-    u_h = _hover(model)
-    b = model.dydu(u_h, 0.0)
-    assert u_h == pytest.approx(-0.397, abs=1e-3) and b == pytest.approx(1.392, abs=1e-3)
+    model = RovModel(RovParameters())  # at y0 = -10 m, trimmed there: hovers at u = 0
+    assert model.F_c + model.ballast == 0.0 and model.dydu(0.0, 0.0) == 0.0
+    b = (model.thruster_force(1.0) - model.thruster_force(-1.0)) / (2.0 * 100.0)
+    assert b == pytest.approx(1.655, abs=1e-3)
     rule = tune_pid(b, T_c=1.0, N=10.0)
     defaults = PidParameters()
     for name, value in rule.items():
@@ -66,8 +68,9 @@ def test_thruster_inverse_is_exact():
 
 def test_inverse_dynamics_holds_the_hover_and_follows_the_reference_model():
     ctrl = InverseDynamics()
-    model = RovModel(RovParameters())
-    assert ctrl.evaluate(-10.0, -10.0, 0.0) == pytest.approx(_hover(model), abs=1e-9)
+    assert ctrl.evaluate(-10.0, -10.0, 0.0) == 0.0  # trimmed there
+    model = RovModel(RovParameters(y0=-12.5))  # 93 N of net pull up
+    assert ctrl.evaluate(-12.5, -12.5, 0.0) == pytest.approx(_hover(model), abs=1e-9)
     # A small step that never saturates: with the exact model the loop is the reference
     # model, e(t) = e0 (1 + t/T_r) exp(-t/T_r), up to the 1 ms sample-and-hold.
     res = run_plain(RunConfig(task=Task(kind="step", y_g0=-10.0, A=0.3, f=0.01), duration=20.0),
@@ -83,4 +86,6 @@ def test_inverse_dynamics_holds_the_hover_and_follows_the_reference_model():
 
 def test_inverse_dynamics_model_parameters_are_checked():
     with pytest.raises(ParameterError, match="L_c"):
-        InverseDynamics(InverseParameters(L_c=30.0))
+        InverseDynamics(InverseParameters(L_c=30.0, towed=False))
+    with pytest.raises(ParameterError, match="trim_depth"):
+        InverseDynamics(InverseParameters(L_c=9.0))

@@ -293,14 +293,15 @@ def test_a_killed_campaign_resumes_to_the_uninterrupted_results(small_campaign, 
 
 def test_a_sample_the_fmu_refuses_is_a_failed_row_and_the_campaign_completes(fmu_dir, tmp_path):
     out = tmp_path / "refused"
-    # L_c = 44 m is shorter than the 45 m the tether must span: the plant refuses it when
-    # initialization ends. 60 m runs.
-    res = _cli("--controller", "lfm", "--vary", "plant.L_c=choice:44,60", "--samples", "2",
+    # L_c = 9 m is shorter than the 10 m trim depth of the towed ROV: the plant refuses
+    # it when initialization ends. 60 m runs.
+    res = _cli("--controller", "lfm", "--vary", "plant.L_c=choice:9,60", "--samples", "2",
                "--duration", "2", "--workers", "1", "--fmu-dir", str(fmu_dir), "--out", str(out))
     assert res.returncode == 0, res.stderr
     rows = sorted(_rows(out / "results.sqlite").values(), key=lambda r: r["plant.L_c"])
     assert [r["status"] for r in rows] == ["failed", "completed"]
-    assert "L_c = 44.0 m is invalid" in rows[0]["error"] and rows[0]["overshoot_m"] is None
+    assert "trim_depth = 10.0 m is invalid: valid is [0, L_c = 9)" in rows[0]["error"]
+    assert rows[0]["overshoot_m"] is None
     assert "| lfm | 2 | 1 |" in (out / "report.md").read_text()
 
 

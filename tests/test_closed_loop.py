@@ -43,7 +43,7 @@ def test_the_runs_energy_is_what_the_plain_plant_draws_under_its_control_signal(
         model.set_input(u)
         model.advance(t, 0.001)
     assert fmu.info.energy_J == pytest.approx(model.E_el, rel=1e-12)
-    assert fmu.info.energy_J > 1e5  # some 2.4 kW on average: the thruster of docs/model.md
+    assert fmu.info.energy_J > 2e4  # some 460 W on average: the thruster of docs/model.md
     assert plain.info.energy_J is None  # the plain loop reports none
 
 
@@ -63,24 +63,28 @@ def test_step_result_is_the_papers_qualitative_result(paper_runs):
     # of the 5 m step), and the transient overshoots (saturation winds the law up).
     assert len(m.segment_end_errors_m) == 4 and m.settling_time_s is not None
     assert max(m.segment_end_errors_m) < 0.1 and m.overshoot_m > 0.0
-    # Regression guards, measured 2026-12-14 (docs/results.md): overshoot 0.2192 m, end
-    # errors 0.2 / 18.0 / 2.5 / 18.0 mm, saturated 34.7 % of the time.
-    assert m.overshoot_m == pytest.approx(0.2192, abs=5e-4)
-    assert m.segment_end_errors_m == pytest.approx([0.00021, 0.01800, 0.00248, 0.01799], abs=5e-5)
-    assert m.saturation_fraction == pytest.approx(0.3468, abs=5e-4)
+    # Regression guards, measured 2026-12-17 on the towed plant and the refitted thruster
+    # (docs/results.md): overshoot 0.0426 m, end errors 1.2 / 42.8 / 9.4 / 43.2 mm,
+    # saturated 37.0 % of the time.
+    assert m.overshoot_m == pytest.approx(0.0426, abs=5e-4)
+    assert m.segment_end_errors_m == pytest.approx([0.00121, 0.04282, 0.00938, 0.04320], abs=5e-5)
+    assert m.saturation_fraction == pytest.approx(0.3699, abs=5e-4)
 
 
 def test_harmonic_is_followed_after_the_transient(paper_runs):
     res = paper_runs["harmonic"][0]
     m = compute_metrics(res)
     # With the paper's gains the law lags the task by about h T_r^2 du/dt / k
-    # (docs/results.md), far below the 2.5 m amplitude: it follows, never settles.
-    assert m.settling_time_s is None and m.max_abs_error_m < 0.1 * 2.5
-    # Regression guards, measured 2026-12-14: RMS 0.1226 m, max 0.2024 m, overshoot
-    # 0.3067 m (the first lobe), error after 30 s at most 0.2024 m.
-    assert m.rms_error_m == pytest.approx(0.1226, abs=5e-4)
-    assert m.max_abs_error_m == pytest.approx(0.2024, abs=5e-4)
-    assert m.overshoot_m == pytest.approx(0.3067, abs=5e-4)
+    # (docs/results.md), below the 2.5 m amplitude: it follows, never settles. With the
+    # refitted thruster (flat at u = 0, where the towed ROV hovers) and the paper's k
+    # below criterion (13)'s new k_min, the lag is some 17 % of the amplitude.
+    assert m.settling_time_s is None and m.max_abs_error_m < 0.2 * 2.5
+    # Regression guards, measured 2026-12-17 on the towed plant and the refitted
+    # thruster: RMS 0.2286 m, max 0.4234 m, overshoot 0.4063 m (the first lobe), error
+    # after 30 s at most 0.4234 m.
+    assert m.rms_error_m == pytest.approx(0.2286, abs=5e-4)
+    assert m.max_abs_error_m == pytest.approx(0.4234, abs=5e-4)
+    assert m.overshoot_m == pytest.approx(0.4063, abs=5e-4)
     late = res.time > 30.0
     assert np.max(np.abs(res["y_g"][late] - res["y"][late])) <= m.max_abs_error_m + 1e-12
 
@@ -123,7 +127,7 @@ def test_missing_or_corrupt_fmu(tmp_path, plant_fmu):
 
 def test_failure_part_way_keeps_the_rows(regulator_fmu, plant_fmu, tmp_path):
     csv = tmp_path / "out.csv"
-    cfg = RunConfig(task=Task.paper("step"), duration=40.0, plant_parameters={"F_break": 60.0})
+    cfg = RunConfig(task=Task.paper("step"), duration=40.0, plant_parameters={"F_break": 300.0})
     res = run_cosimulation(regulator_fmu, plant_fmu, cfg, csv_path=csv, progress=False)
     assert res.info.status == "failed"
     assert "tether overload" in res.info.stop_reason

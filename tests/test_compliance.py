@@ -219,12 +219,14 @@ def test_each_fmu_declares_what_it_needs_to_run(fmu_dir, name):
                         f"{sys.version_info.major}.{sys.version_info.minor}; in a host that is "
                         "not Python, the environment variable ROV_FMU_PYTHON names the one to use)")
     assert md.description.endswith(f"Needs {python} and "
-                                   + ("scipy (only for a heavy tether, w_c > 0, whose shallow "
+                                   + ("moordyn (only for the dynamic tether, tether_model = 1), "
+                                      "scipy (only for a heavy tether, w_c > 0, whose shallow "
                                       "nodes are shot)" if name == "RovPlant" else
                                       "no package beyond the standard library")
                                    + " (resources/REQUIREMENTS.txt)")
     assert [ln for ln in lines if ln.startswith("package")] == (
-        [f"package: scipy ({spec.requires['scipy']})"] if name == "RovPlant"
+        [f"package: moordyn ({spec.requires['moordyn']})",
+         f"package: scipy ({spec.requires['scipy']})"] if name == "RovPlant"
         else ["packages: none beyond the standard library"])
 
 

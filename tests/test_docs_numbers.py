@@ -61,7 +61,7 @@ def _marked(text: str) -> str:
 
 
 def test_the_compare_tables_are_what_a_fresh_comparison_gives():
-    """Every scenario and regulator (28 runs of 100 s) through the plain models, which
+    """Every scenario and regulator (40 runs of 100 s) through the plain models, which
     equal the FMUs to 1e-12 (tests/test_closed_loop.py, tests/test_baselines_fmu.py),
     made into rows and the Markdown table by ``cosim.study.compare``'s own functions:
     the table must be identical to the one committed in docs/results.md, and

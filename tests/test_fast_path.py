@@ -107,13 +107,13 @@ def test_outputs_after_a_set_are_refreshed_and_bad_values_reported_at_the_set(pl
 
 
 def test_step_status_queries_follow_the_steps(plant_fmu, path):
-    with open_slave(plant_fmu, parameters={"F_break": 60.0}) as (s, vr):
+    with open_slave(plant_fmu, parameters={"F_break": 300.0}) as (s, vr):
         assert s.getBooleanStatus(fmi2Terminated) == 0
         k = 0
         for k in range(3):
             s.doStep(k * 0.001, 0.001)
         assert s.getRealStatus(fmi2LastSuccessfulTime) == 2 * 0.001 + 0.001
-        s.setReal([vr["u"]], [-1.0])  # dive until the tether force passes 60 N
+        s.setReal([vr["u"]], [-1.0])  # dive until the tether force passes 300 N
         with pytest.raises(FMICallException, match="status 3"):
             for k in range(3, 60000):
                 s.doStep(k * 0.001, 0.001)

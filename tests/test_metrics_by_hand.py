@@ -81,6 +81,18 @@ def test_a_task_without_jumps_tracks_from_the_end_of_the_first_lobe():
     assert m.overshoot_m == pytest.approx(0.2, abs=1e-12)
 
 
+def test_a_moving_task_never_settles_even_if_its_error_ends_in_the_band():
+    # e = 1, 0.5, -0.3, -0.1, 0.2, 0.01, 0.005: inside the 0.02 band for its last two
+    # samples. A constant task settles there (t = 5); a moving one (harmonic) is tracked:
+    # no settling, window from the second sign change (t = 4): 0.2, 0.01, 0.005.
+    e = [1.0, 0.5, -0.3, -0.1, 0.2, 0.01, 0.005]
+    assert _metrics(e, y_g=[0.0] * len(e), piecewise=False).settling_time_s == 5.0
+    m = _metrics(e, y_g=np.linspace(0.0, 1.0, len(e)), piecewise=False)
+    assert m.settling_time_s is None
+    assert m.max_abs_error_m == pytest.approx(0.2, rel=1e-12)
+    assert m.rms_error_m == pytest.approx(math.sqrt((0.04 + 1e-4 + 2.5e-5) / 3), rel=1e-12)
+
+
 def test_the_switching_sample_is_its_own_segment_and_left_out():
     # Step task 7.5 -> 12.5 m through the one sample at y_g0 = 10 m (sign(0) in eq. 22).
     # Segment 1 (t = 0..3), y_g = -7.5: e = 1, 0.1, 0.01, 0.0 -> settles at t = 2.

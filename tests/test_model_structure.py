@@ -27,7 +27,9 @@ ROOT = Path(__file__).resolve().parent.parent
 OPERATING_POINT = {
     "Regulator": {"y_g": -10.0, "y": -9.99},
     "PidRegulator": {"y_g": -10.0, "y": -9.99},
-    "InverseDynamics": {"y_g": -10.0, "y": -9.9, "v": 0.05, "y_g_dot": 0.0, "y_g_ddot": 0.0},
+    # Near saturation (u_hat about -0.95): the towed tether's pull changes with depth
+    # almost as the reference model's 1/T_r^2 does, so moving y alone would not reach it.
+    "InverseDynamics": {"y_g": -10.0, "y": -9.9, "v": 0.05, "y_g_dot": 0.0, "y_g_ddot": -1.15},
     "RovPlant": {"u": 0.3},
     "Task": {},
 }

@@ -39,13 +39,15 @@ def test_exit_prediction_removes_the_overshoot(regulator_fmu, plant_fmu, scenari
 
     _, m_paper = run(False)
     fixed, m_fixed = run(True)
-    # Issue 8's acceptance targets (docs/overshoot.md): the paper's overshoot is there
-    # (measured 0.219 m), exit prediction takes it below 5 cm (0.032 m) with settling at
-    # most 10 % longer (18.3 s against 18.8 s).
-    assert m_paper.overshoot_m > 0.2
-    assert _peak_past_task(fixed) < 0.05
-    assert m_fixed.overshoot_m < 0.05
+    # Issue 8's acceptance targets (docs/overshoot.md), on the towed plant with the
+    # refitted thruster (issue 13): the paper's overshoot is there, smaller than on the
+    # plant before (measured 0.0426 m against 0.219 m), exit prediction removes it
+    # (measured 0.000 m; the target was below 5 cm) with settling at most 10 % longer
+    # (measured 20.7 s against 22.5 s: shorter).
+    assert m_paper.overshoot_m > 0.03
+    assert _peak_past_task(fixed) < 0.01
+    assert m_fixed.overshoot_m < 0.01
     assert m_fixed.settling_time_s <= 1.10 * m_paper.settling_time_s
     # Each end of a half-period is reached as precisely as with the paper's law (measured
-    # 15.9 mm at worst against 18.0 mm).
+    # 23.1 mm at worst against 43.2 mm).
     assert max(m_fixed.segment_end_errors_m) <= max(m_paper.segment_end_errors_m)

@@ -15,16 +15,28 @@ from plant.rov import RovModel, RovParameters, tether_table
 from plant.tether import TetherConfig, solve_tether
 from regulator.tuning import alpha2_range_from_map
 
+#: The default (towed) tether problem, and the ballast that trims it at 10 m by hand:
+#: the trim's definition, minus the line's pull there.
+TOWED = RovParameters().tether(2.5)
+
+
+def _ballast() -> float:
+    return -tether_table(TOWED).force(10.0)
+
 
 def test_thrust_calibration():
     t = Thruster()
-    # Table-1's thrust range, which the fit targets (docs/model.md; measured 205.7 N and
-    # -125.99 N): within 1 %, the fit's own tolerance.
-    assert t.force(1.0, 0.0) == pytest.approx(205.0, rel=0.01)
-    assert t.force(-1.0, 0.0) == pytest.approx(-126.0, rel=0.01)
+    # Table-1's thrust range, which the fit targets (docs/model.md; measured 204.99 N and
+    # -126.02 N): within the issue's 2 %.
+    assert t.force(1.0, 0.0) == pytest.approx(205.0, rel=0.02)
+    assert t.force(-1.0, 0.0) == pytest.approx(-126.0, rel=0.02)
     assert t.force(0.0, 0.3) == 0.0
-    assert t.force(0.03, 0.0) == 0.0  # dead zone of the seal friction
-    assert t.force(0.08, 0.0) == 0.0  # ... up to |u| of about 0.09
+    # Dead zone of the seal friction: |u| <= tau_f R_a / (k_e k_u) = 0.00275 by hand.
+    p = PropulsionParameters()
+    u0 = p.tau_f * p.R_a / (p.k_e * p.k_u)
+    assert u0 == pytest.approx(0.00275, abs=1e-5)
+    assert t.force(u0 * 0.999, 0.0) == 0.0 == t.force(-u0 * 0.999, 0.0)
+    assert t.force(u0 * 1.01, 0.0) > 0.0 > t.force(-u0 * 1.01, 0.0)
     # Thrust depends on the speed through the water: inflow along the thrust direction
     # (advance ratio J > 0) weakens it, ahead and astern.
     assert t.force(1.0, 0.5) < t.force(1.0, 0.0) < t.force(1.0, -0.5)
@@ -33,9 +45,13 @@ def test_thrust_calibration():
 
 def test_alpha2_range_is_the_documented_one():
     t = Thruster()
-    lo, hi = alpha2_range_from_map(lambda u, v: t.dforce_du(u, v) / 100.0)
-    # docs/model.md: [0.297, 1.052] s^2/m against the paper's [0.22, 0.98], as printed.
-    assert f"{lo:.3f}" == "0.297" and f"{hi:.3f}" == "1.052"
+    lo, hi = alpha2_range_from_map(lambda u, v: t.dforce_du(u, v) / 100.0,
+                                   where=lambda u, v: t.force(u, v) * u > 0.0)
+    # docs/model.md: [0.288, 2.687] s^2/m against the paper's [0.22, 0.98], as printed,
+    # where the thrust has the command's sign (the overrun propeller left out).
+    assert f"{lo:.3f}" == "0.288" and f"{hi:.3f}" == "2.687"
+    with pytest.raises(ValueError, match="changes sign"):  # and why it is left out
+        alpha2_range_from_map(lambda u, v: t.dforce_du(u, v) / 100.0)
 
 
 @pytest.mark.parametrize("depth,expected", [(7.5, 20.0), (10.0, 40.0), (12.5, 90.0)])
@@ -129,35 +145,39 @@ def test_tether_table_against_an_independent_collocation_solution():
 
 
 def test_top_speed_is_where_thrust_and_tether_balance_the_drag():
-    """docs/model.md: full thrust gives at most about 0.76 m/s. By hand, the terminal
-    speed v* solves F_p(1, v) + F_c = 0.5 rho k_h S v^2 (F_c the tether's upward pull at
-    the depth): 0.64 m/s without the tether, 0.78 m/s with the 91 N of 12.5 m, the
-    deepest point of the step run. An open-loop climb from rest at 12.5 m never exceeds
-    that bound, and after its first second follows v* of the depth it is at within 1 %:
-    it decelerates by at most 0.022 m/s^2 (2.2 N on 100 kg), which against the drag's
-    slope 2 q v of about 500 N per m/s puts it at most 0.005 m/s (0.7 %) above v*."""
+    """docs/model.md: full thrust gives at most about 0.72 m/s. By hand, the terminal
+    speed v* solves F_p(1, v) + F_c + ballast = 0.5 rho k_h S v^2 (F_c the tether's
+    upward pull at the depth, the ballast minus its pull at 10 m): 0.60 m/s with no net
+    pull, 0.74 m/s with the net 93 N of 12.5 m, the deepest point of the step run. An
+    open-loop climb from rest at 12.5 m never exceeds that bound, and after its first
+    second follows v* of the depth it is at within 0.01 m/s: it decelerates by at most
+    0.04 m/s^2 (4 N on 100 kg), against the drag's slope 2 q v plus the thrust's loss
+    with speed (112 N per m/s), at least 450 N per m/s down to the 0.28 m/s it reaches:
+    at most 0.009 m/s above v*."""
     from scipy.optimize import brentq
 
-    thruster, table, q = Thruster(), tether_table(TetherConfig()), 0.5 * 1025.0 * 1.5 * 0.5
+    thruster, table, q = Thruster(), tether_table(TOWED), 0.5 * 1025.0 * 1.5 * 0.5
+    ballast = _ballast()
 
-    def v_star(F_c: float) -> float:
-        return brentq(lambda v: thruster.force(1.0, v) + F_c - q * v * abs(v), 0.0, 3.0)
+    def v_star(F: float) -> float:
+        return brentq(lambda v: thruster.force(1.0, v) + F - q * v * abs(v), 0.0, 3.0)
 
-    assert f"{v_star(0.0):.2f}" == "0.64" and f"{v_star(table.force(12.5)):.2f}" == "0.78"
+    net = table.force(12.5) + ballast
+    assert f"{v_star(0.0):.2f}" == "0.60" and f"{v_star(net):.2f}" == "0.74"
     m = RovModel(RovParameters(y0=-12.5))
     m.set_input(1.0)
     top = 0.0
-    for k in range(15_000):  # 15 s: up to about 2.4 m deep
+    for k in range(15_000):  # 15 s: up to about 5.2 m deep
         m.advance(k * 0.001, 0.001)
         top = max(top, m.v)
-        assert m.v <= v_star(table.force(12.5))
+        assert m.v <= v_star(net)
         if k % 500 == 499 and k > 1000:
-            assert m.v == pytest.approx(v_star(table.force(-m.y)), rel=1e-2), k
-    assert f"{top:.2f}" == "0.76"
+            assert 0.0 <= m.v - v_star(table.force(-m.y) + ballast) < 0.01, k
+    assert f"{top:.2f}" == "0.72"
 
 
 def test_tether_stiffens_and_overload_is_reported():
-    p = RovParameters(F_break=500.0, y0=-19.0)
+    p = RovParameters(towed=False, F_break=500.0, y0=-19.0)  # the held line, near taut
     m = RovModel(p)
     assert m.overload is False and 400 < m.F_c < 500  # 432.7 N at 19 m, 536 N at 20 m
     m.y = -20.5
@@ -174,17 +194,17 @@ def test_rk4_against_solve_ivp():
     from scipy.integrate import solve_ivp
 
     model = RovModel()
-    thruster, table = Thruster(), tether_table(TetherConfig())
+    thruster, table, ballast = Thruster(), tether_table(TOWED), _ballast()
     dt, piece = 0.001, 500
     y_ref = [model.y, model.v]
     worst = 0.0
 
     def accel(x, u):
-        # Eq. (21) written out here, not the model's own right-hand side: 100 kg, no
-        # buoyancy, full efficiency, the body drag by hand, the tether table.
+        # Eq. (21) written out here, not the model's own right-hand side: 100 kg, the
+        # ballast, full efficiency, the body drag by hand, the tether table.
         y, v = x
         return (thruster.force(u, v) - 0.5 * 1025.0 * 1.5 * 0.5 * abs(v) * v
-                + table.force(-y)) / 100.0
+                + table.force(-y) + ballast) / 100.0
 
     for j in range(200):
         u = -0.4 + 0.35 * math.sin(0.065 * j) + 0.1 * math.sin(0.9 * j)
@@ -203,6 +223,8 @@ def test_rk4_against_solve_ivp():
 def _direct_force(cfg: TetherConfig, depth: float) -> float:
     """The shooting solution at ``depth`` (m), continued from near the taut end upward in
     0.5 m steps (the table is not used)."""
+    if cfg.towed:  # its straight-line guess holds at any depth
+        return solve_tether(cfg, depth).F_c
     guess, d = None, cfg.taut_depth - 0.3
     while d > depth:
         sol = solve_tether(cfg, d, guess)
@@ -213,9 +235,10 @@ def _direct_force(cfg: TetherConfig, depth: float) -> float:
 
 def test_uncertainty_parameters_are_neutral_by_default():
     """With the defaults the outputs are eq. (21) by hand, before and after the times
-    the payload and the current would switch: m = 100 kg, F_b = 0, full thrust, the
-    body drag -0.5 rho k_h S |v| v, and the tether force of the direct solution at 10 m
-    (not the table) for the one flow of 1.5 - (-1) = 2.5 m/s."""
+    the payload and the current would switch: m = 100 kg, F_b = 0 beyond the ballast,
+    full thrust, the body drag -0.5 rho k_h S |v| v, and the tether force of the direct
+    solution at 10 m (not the table) for the one flow of 1.5 - (-1) = 2.5 m/s; the
+    ballast is minus that force (trimmed at 10 m)."""
     model = RovModel()
     thruster = Thruster()
     direct = _direct_force(RovParameters().tether(2.5), 10.0)
@@ -226,7 +249,9 @@ def test_uncertainty_parameters_are_neutral_by_default():
         assert model.F_h == pytest.approx(F_h, rel=1e-12)
         assert model.F_p == thruster.force(-0.3, 0.2)
         assert model.F_c == pytest.approx(direct, rel=1e-3)  # the table's 0.1 %
-        assert model.a == pytest.approx((model.F_p + F_h + model.F_c) / 100.0, rel=1e-12)
+        assert model.ballast == pytest.approx(-direct, rel=1e-3)
+        assert model.a == pytest.approx((model.F_p + F_h + model.F_c + model.ballast) / 100.0,
+                                        rel=1e-12)
 
 
 def test_payload_current_and_efficiency_act_when_set():
@@ -274,24 +299,30 @@ def test_payload_and_current_act_from_their_instant_on():
 
 
 def test_plant_refusals_name_the_parameter_its_value_and_range():
-    """The three refusals of RovParameters.validate beyond the per-parameter bounds, at
-    their boundaries, with the message in full (and the nearest valid values pass)."""
+    """The refusals of RovParameters.validate beyond the per-parameter bounds, at their
+    boundaries, with the message in full (and the nearest valid values pass); the held
+    line must span x_c and reach the ROV, the towed one reach its depth."""
     taut = TetherConfig().taut_depth
     cases = [
-        ({"L_c": 45.0}, "parameter L_c = 45.0 m is invalid: valid is (x_c = 45, inf): "
-                        "longer than the straight distance the tether must span"),
+        ({"towed": False, "L_c": 45.0}, "parameter L_c = 45.0 m is invalid: valid is (x_c = "
+                                        "45, inf): longer than the straight distance the "
+                                        "tether must span"),
         ({"v_vg": -1.0}, "parameter v_vg = -1.0 m/s is invalid: valid is values giving "
                          "water speed past the system v_vg - v_wg > 0 m/s (got 0)"),
         ({"dv_wg": 2.5}, "parameter dv_wg = 2.5 m/s is invalid: valid is values giving "
                          "water speed past the system v_vg - v_wg > 0 m/s (got 0)"),
-        ({"y0": -taut}, f"parameter y0 = {-taut!r} m is invalid: valid is (-21.79, inf): "
-                        "shallower than the depth where the tether is taut"),
+        ({"towed": False, "y0": -taut}, f"parameter y0 = {-taut!r} m is invalid: valid is "
+                                        "(-21.79, inf): shallower than the depth where the "
+                                        "tether is taut"),
+        ({"y0": -50.0}, "parameter y0 = -50.0 m is invalid: valid is (-50, inf): shallower "
+                        "than the depth where the tether is taut"),
     ]
     for changes, message in cases:
         with pytest.raises(ParameterError) as info:
             RovParameters(**changes).validate()
         assert str(info.value) == message
-    for fine in ({"v_vg": -0.5}, {"dv_wg": 2.4}, {"y0": -taut + 1e-9}):
+    for fine in ({"v_vg": -0.5}, {"dv_wg": 2.4}, {"towed": False, "y0": -taut + 1e-9},
+                 {"y0": -49.9}):
         RovParameters(**fine).validate()
 
 
@@ -342,20 +373,20 @@ def test_the_uncertainties_act_on_the_motion_from_their_instant():
 
     thruster, q = Thruster(), 0.5 * 1025.0 * 1.5 * 0.5
     slow = tether_table(RovParameters().tether(1.5))  # v_wg = -1 + 1: 1.5 m/s past
-    base = tether_table(TetherConfig())
+    base, ballast = tether_table(TOWED), _ballast()
     cases = {  # name: parameters, (mass, extra force, efficiency, table) after 0.5 s
         "payload": ({"m_payload": 40.0, "W_payload": 124.3, "t_payload": 0.5},
-                    (140.0, -124.3, 1.0, base)),
-        "current": ({"dv_wg": 1.0, "t_current": 0.5}, (100.0, 0.0, 1.0, slow)),
+                    (140.0, ballast - 124.3, 1.0, base)),
+        "current": ({"dv_wg": 1.0, "t_current": 0.5}, (100.0, ballast, 1.0, slow)),
         "buoyancy": ({"F_b": 20.0, "t_payload": 0.5, "m_payload": 10.0},
-                     (110.0, 20.0, 1.0, base)),
+                     (110.0, ballast + 20.0, 1.0, base)),
     }
     for name, (kw, (m1, f1, eta1, tab1)) in cases.items():
         model = RovModel(RovParameters(**kw))
         model.set_input(0.5)
         for k in range(1000):
             model.advance(k * 0.001, 0.001)
-        before = (100.0, kw.get("F_b", 0.0), 1.0, base)
+        before = (100.0, ballast + kw.get("F_b", 0.0), 1.0, base)
         x = [-10.0, 0.0]
         for (t0, t1), (m, f, eta, tab) in (((0.0, 0.5), before), ((0.5, 1.0),
                                                                   (m1, f1, eta1, tab1))):
@@ -377,7 +408,7 @@ def test_divergence_is_named_and_its_thresholds_are_inside():
     m.y = math.nan
     assert m.divergence() == (
         "the plant's state diverged at t = 0 s (non-finite state: y = nan m, v = 0 m/s, "
-        "a = 0.414806 m/s2): the integration is unstable; check m = 100 kg, m_payload and "
+        "a = 0 m/s2): the integration is unstable; check m = 100 kg, m_payload and "
         "dt_int = 0.001 s")
     for attr, value, why in (("y", math.nan, "non-finite state"),
                              ("v", math.inf, "non-finite state"),
@@ -393,14 +424,18 @@ def test_divergence_is_named_and_its_thresholds_are_inside():
 
 
 def test_every_tether_parameter_reaches_the_tether_problem():
-    p = RovParameters(L_c=60.0, D_c=0.03, C_n=1.2, C_t=0.2, w_c=1.0, x_c=40.0, rho=1000.0)
+    p = RovParameters(L_c=60.0, D_c=0.03, C_n=1.2, C_t=0.2, w_c=1.0, x_c=40.0, rho=1000.0,
+                      A_x=0.4, C_dx=0.9)
     assert p.tether(2.0) == TetherConfig(L_c=60.0, D_c=0.03, C_n=1.2, C_t=0.2, w_c=1.0,
-                                         x_c=40.0, rho=1000.0, U=2.0)
+                                         x_c=40.0, rho=1000.0, U=2.0,
+                                         drag_x=0.5 * 1000.0 * 0.9 * 0.4 * 2.0**2)
+    assert replace(p, towed=False).tether(2.0).drag_x == 0.0
 
 
 @pytest.mark.parametrize("kw,name", [
-    ({"m": 0.0}, "m"), ({"L_c": 44.0}, "L_c"), ({"D_c": -0.01}, "D_c"), ({"C_n": -1.0}, "C_n"),
-    ({"rho": math.nan}, "rho"), ({"v_vg": -1.0}, "v_vg"), ({"y0": -30.0}, "y0"),
+    ({"m": 0.0}, "m"), ({"towed": False, "L_c": 44.0}, "L_c"), ({"D_c": -0.01}, "D_c"),
+    ({"C_n": -1.0}, "C_n"), ({"rho": math.nan}, "rho"), ({"v_vg": -1.0}, "v_vg"),
+    ({"y0": -60.0}, "y0"), ({"towed": False, "y0": -30.0}, "y0"), ({"A_x": 0.0}, "A_x"),
     ({"F_break": 0.0}, "F_break"),
 ])
 def test_invalid_parameters_name_themselves(kw, name):
@@ -473,20 +508,20 @@ def test_the_energy_drawn_against_solve_ivp():
     """E_el over 20 s of piecewise-constant u against dE/dt = P_el(u, v) integrated with
     the motion (DOP853, rtol 1e-11). The model's trapezoid rule over each 1 ms step has
     the error T h^2 / 12 max|P''|: P depends on t through v only, P'' = P_vv a^2 + P_v a',
-    of the order of 1e3 W/(m/s)^2 * (1 m/s2)^2 here, so about 20 * 1e-6 / 12 * 1e3 =
-    2e-3 J against some 5e4 J drawn: 1e-6 relative is that bound with a margin of 20
-    (measured: 7.1e-10)."""
+    of the order of 1e2 W/s^2 here (P_v of 1e2 W per m/s times a' of 1 m/s^3 after each
+    change of u), so about 20 * 1e-6 / 12 * 1e2 = 1.7e-4 J against some 7e3 J drawn:
+    1e-6 relative is that bound with a margin of 40 (measured: 9.3e-9)."""
     from scipy.integrate import solve_ivp
 
     model = RovModel()
-    thruster, table = Thruster(), tether_table(TetherConfig())
+    thruster, table, ballast = Thruster(), tether_table(TOWED), _ballast()
     dt, piece = 0.001, 2000
     x_ref = [model.y, model.v, 0.0]
 
     def rhs(_t, x, u):
         y, v, _ = x
         a = (thruster.force(u, v) - 0.5 * 1025.0 * 1.5 * 0.5 * abs(v) * v
-             + table.force(-y)) / 100.0
+             + table.force(-y) + ballast) / 100.0
         return [v, a, thruster.operating_point(u, v).P_el]
 
     for j in range(10):
@@ -497,6 +532,6 @@ def test_the_energy_drawn_against_solve_ivp():
         sol = solve_ivp(rhs, (j * piece * dt, (j + 1) * piece * dt), x_ref, args=(u,),
                         method="DOP853", rtol=1e-11, atol=1e-9)
         x_ref = list(sol.y[:, -1])
-    assert x_ref[2] > 1e4
+    assert x_ref[2] > 5e3
     assert model.E_el == pytest.approx(x_ref[2], rel=1e-6)
     assert model.P_el == thruster.operating_point(model.u, model.v).P_el

@@ -50,15 +50,19 @@ def test_outputs_equal_the_plain_model(plant_fmu, params):
 def test_the_fmus_outputs_obey_eq_21_by_hand(plant_fmu):
     """Independent of the bundled model: on the FMU's own outputs, the drag is
     -0.5 rho k_h S |v| v (Table-1: 1025 kg/m3, 1.5, 0.5 m2), opposes the motion, and
-    m a = F_p + F_h + F_c with m = 100 kg and F_b = 0."""
+    m a = F_p + F_h + F_c + ballast with m = 100 kg, F_b = 0 and the ballast trimming the
+    ROV at its start (10 m): minus F_c there."""
     with open_slave(plant_fmu) as (s, vr):
         out_vr = [vr[x] for x in OUT]
+        ballast = -s.getReal([vr["F_c"]])[0]
+        assert 250.0 < -ballast < 260.0  # the towed line's 257.9 N of docs/model.md
         seen_up = seen_down = False
         for k in range(6000):
             s.setReal([vr["u"]], [1.0 if k < 3000 else -1.0])
             _, v, a, F_p, F_h, F_c = s.getReal(out_vr)
             assert F_h == pytest.approx(-0.5 * 1025.0 * 1.5 * 0.5 * abs(v) * v, rel=1e-12, abs=1e-12)
-            assert a == pytest.approx((F_p + F_h + F_c) / 100.0, rel=1e-12, abs=1e-12)
+            assert a == pytest.approx((F_p + F_h + F_c + ballast) / 100.0, rel=1e-12,
+                                      abs=1e-12)
             seen_up |= v > 0.1 and F_h < 0
             seen_down |= v < -0.1 and F_h > 0
             s.doStep(k * 0.001, 0.001)
@@ -85,12 +89,12 @@ def test_out_of_range_u_is_clamped_and_nonfinite_is_an_error(plant_fmu):
 
 
 def test_tether_overload_fails_the_step_and_sets_the_flag(plant_fmu):
-    with open_slave(plant_fmu, parameters={"F_break": 60.0}) as (s, vr):
-        s.setReal([vr["u"]], [-1.0])  # dive until the tether force passes 60 N
+    with open_slave(plant_fmu, parameters={"F_break": 300.0}) as (s, vr):
+        s.setReal([vr["u"]], [-1.0])  # dive until the tether force passes 300 N
         k = 0
         with pytest.raises(FMICallException):
             while k < 60000:
                 s.doStep(k * 0.001, 0.001)
                 k += 1
         assert s.getBoolean([vr["tether_overload"]]) == [True]
-        assert s.getReal([vr["F_c"]])[0] > 60.0  # the step that passed F_break
+        assert s.getReal([vr["F_c"]])[0] > 300.0  # the step that passed F_break

@@ -49,11 +49,11 @@ def test_snippet_runs(workdir, name):
         return
     depths = [float(line.split(":")[1].split()[0]) for line in out.stdout.strip().splitlines()]
     if name == "fmpy":
-        # Open loop from 10 m at u = 0 (the thruster's dead zone): the tether's 41.5 N
-        # upward pull lifts the bare vehicle; 124.3 N of payload wet weight outweighs it.
+        # Open loop from 10 m at u = 0 (no thrust): the towed vehicle's ballast is the
+        # tether's 257.9 N there, so it stays; 124.3 N of payload wet weight sinks it.
         bare, loaded = depths
-        assert bare < 10.0 < loaded
+        assert abs(bare - 10.0) < 1e-3 and loaded > 10.1
     else:
-        # The closed loop of the step task at t = 10 s: the task is 7.5 m deep from
-        # t = 0+, and the first step settles into its 2 % band (5 cm) at about 8.5 s.
+        # The closed loop of the step task at t = 20 s: the task is 7.5 m deep from
+        # t = 0+, and the first step settles into its 2 % band (5 cm) at 14.7 s.
         assert abs(depths[-1] - 7.5) < 0.05, out.stdout

@@ -152,7 +152,7 @@ def test_a_failed_run_replaces_every_file_of_the_earlier_one(tmp_path, regulator
     assert first.returncode == 0, first.stderr
     folder = tmp_path / "out" / "Regulator"
     assert (folder / "step.png").is_file()
-    failed = subprocess.run([*base, "--no-plot", "--set", "plant.F_break=60"],
+    failed = subprocess.run([*base, "--no-plot", "--set", "plant.F_break=300"],
                             capture_output=True, text=True, env=_env(tmp_path))
     assert failed.returncode == 1 and "tether overload" in failed.stderr
     assert not (folder / "step.png").exists()  # the earlier run's figure went with it

@@ -27,9 +27,11 @@ def cache(tmp_path, monkeypatch) -> Path:
 
 
 def _same(a: TetherTable, b: TetherTable) -> None:
-    assert (a.depths, a.forces, a.q0, a.dq) == (b.depths, b.forces, b.q0, b.dq)
+    assert (a.depths, a.forces, a.offsets, a.q0, a.dq) == (b.depths, b.forces, b.offsets,
+                                                           b.q0, b.dq)
     probe = [0.3 + 0.0137 * i for i in range(2000)]  # 0.3 .. 27.7 m: all three regimes
     assert [a.force(d) for d in probe] == [b.force(d) for d in probe]
+    assert [a.offset(d) for d in probe] == [b.offset(d) for d in probe]
 
 
 def test_a_miss_builds_and_keeps_the_table_a_hit_reads_it_back_bit_identical(cache):
@@ -40,8 +42,16 @@ def test_a_miss_builds_and_keeps_the_table_a_hit_reads_it_back_bit_identical(cac
     _same(load(CFG, cache), TetherTable.build(CFG))
 
 
+def test_a_towed_table_comes_back_with_its_offsets(cache):
+    towed = TetherConfig(L_c=55.0, drag_x=900.0)
+    built = cached_table(towed)
+    assert len(set(built.offsets)) > 10  # x follows the depth
+    _same(load(towed, cache), built)
+
+
 def test_the_key_holds_every_parameter_and_the_code_version(cache, monkeypatch):
-    paths = {entry_path(TetherConfig(**{k: v * 1.01}), cache) for k, v in asdict(CFG).items()}
+    paths = {entry_path(TetherConfig(**{k: v * 1.01 if v else 100.0}), cache)
+             for k, v in asdict(CFG).items()}
     assert len(paths) == len(asdict(CFG)) and entry_path(CFG, cache) not in paths
     store(TetherTable.build(CFG), cache)
     monkeypatch.setattr(tether_cache, "CODE_VERSION", "another")

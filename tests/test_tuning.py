@@ -88,10 +88,12 @@ def test_cli_tune_plant():
     assert out.returncode == 0, out.stderr
     js = json.loads(out.stdout)
     # Regression guard on the README's and docs/model.md's numbers, as printed there:
-    # alpha_2 in [0.297, 1.052] s^2/m, k in [26.3, 2966] 1/m, k = 26.4, h = 18.9 1/s.
-    assert f"{js['alpha2_min']:.3f}" == "0.297" and f"{js['alpha2_max']:.3f}" == "1.052"
-    assert f"{js['k_min']:.3g}" == "26.3" and f"{js['k_max']:.4g}" == "2966"
-    assert f"{js['k']:.3g}" == "26.4" and f"{js['h']:.3g}" == "18.9"
+    # alpha_2 in [0.288, 2.687] s^2/m over the 88.9 % of the paper's domain where the
+    # thrust follows the command, k in [67.2, 2876] 1/m, k = 67.2, h = 30.6 1/s.
+    assert f"{js['alpha2_min']:.3f}" == "0.288" and f"{js['alpha2_max']:.3f}" == "2.687"
+    assert f"{js['k_min']:.3g}" == "67.2" and f"{js['k_max']:.4g}" == "2876"
+    assert f"{js['k']:.3g}" == "67.2" and f"{js['h']:.3g}" == "30.6"
+    assert f"{js['excluded']:.3f}" == "0.111"
     # Criteria (13), (14) by hand from the printed alpha_2 range (T_r = 2 s, c = n = 10,
     # T_delta = 1 ms, zeta = 1): k_min = c^2 max/T_r^2, k_max = min/(n T_delta)^2,
     # h = 2 zeta sqrt(k / min).
@@ -114,7 +116,7 @@ def test_every_field_by_hand_with_the_default_criteria():
     assert r.h == pytest.approx(2.0 * math.sqrt(24.8 / 0.22), rel=1e-15)
     assert r.T_u_max == pytest.approx(math.sqrt(0.9904 / 24.8), rel=1e-15)
     assert r.T_u_min == pytest.approx(math.sqrt(0.22 / 24.8), rel=1e-15)
-    assert r.as_dict()["h"] == r.h and len(r.as_dict()) == 14
+    assert r.as_dict()["h"] == r.h and len(r.as_dict()) == 15 and r.excluded == 0.0
     z = tune((0.22, 0.9904), zeta=2.0)  # (14) is linear in zeta
     assert z.h == pytest.approx(2.0 * r.h, rel=1e-15)
 

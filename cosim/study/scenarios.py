@@ -72,5 +72,11 @@ SCENARIOS: dict[str, Scenario] = {
                  {"L_c": 70.0}),
         Scenario("noise", "step task; white noise of 2 cm std on the measured y (seed 1)",
                  _STEP, noise_std=0.02, noise_seed=1),
+        Scenario("step-dynamic", "step task on the dynamic tether (MoorDyn, 50 segments)",
+                 _STEP, {"tether_model": 1}),
+        Scenario("harmonic-dynamic", "harmonic task on the dynamic tether (MoorDyn, 50 "
+                 "segments)", Task.paper("harmonic"), {"tether_model": 1}),
+        Scenario("step-held", "step task, the ROV held at x_c = 45 m with no ballast (the "
+                 "configuration before issue 13: not an equilibrium)", _STEP, {"towed": False}),
     )
 }

@@ -1,0 +1,172 @@
+"""The dynamic tether on MoorDyn (issue 13): rest forces, convergence, speed dependence,
+bad settings, instability, a missing or broken moordyn, and the closed loop on it.
+
+The reference for every force is the quasi-static solution (an independent model and
+solver: the boundary problem in arc length, inextensible and massless); the tolerances
+are the issue's 3 % at rest or derived below.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import textwrap
+
+import pytest
+from fmpy_driver import open_slave
+
+from cosim.study.tether_validation import line, rest_force, speed_coefficient
+from paramspec import ParameterError
+from plant.rov import RovModel, RovParameters
+from plant.tether_dynamic import TetherUnstableError
+
+pytest.importorskip("moordyn")  # a project dependency: missing only in a broken install
+
+
+@pytest.fixture(scope="module")
+def state_cache(tmp_path_factory):
+    """Settled lines kept between this module's tests (each settle costs 1-3 s)."""
+    return tmp_path_factory.mktemp("moordyn")
+
+
+@pytest.mark.parametrize("towed", [True, False], ids=["towed", "held"])
+@pytest.mark.parametrize("depth", [7.5, 10.0, 12.5])
+def test_at_rest_the_dynamic_force_is_the_quasi_static_one(towed, depth, state_cache):
+    """Within the issue's 3 % after settling (measured: towed -0.17 to -0.20 %, held
+    -0.66 to +0.52 %: the line's stretch under EA = 1 MN and its 50 straight segments)."""
+    dyn, qs = rest_force(RovParameters(towed=towed), depth, state_cache)
+    assert dyn == pytest.approx(qs, rel=0.03)
+
+
+def test_segment_convergence(state_cache):
+    """Towed at 10 m: 25, 50 and 100 segments (each at 0.44 of its axial-wave step) move
+    the rest force by less than 0.1 % (measured: 257.43 / 257.43 / 257.43 N, see
+    docs/model.md); the internal step halved at 50 segments changes it less still."""
+    p = RovParameters()
+    f25 = rest_force(p, 10.0, state_cache, segments=25, dt=5e-4)[0]
+    f50 = rest_force(p, 10.0, state_cache)[0]
+    f100 = rest_force(p, 10.0, state_cache, segments=100, dt=1.25e-4)[0]
+    f50_fine = rest_force(p, 10.0, state_cache, dt=1.25e-4)[0]
+    assert f25 == pytest.approx(f100, rel=1e-3)
+    assert f50 == pytest.approx(f100, rel=1e-3)
+    assert f50_fine == pytest.approx(f50, rel=1e-3)
+
+
+@pytest.mark.parametrize("towed", [True, False], ids=["towed", "held"])
+def test_the_force_depends_on_the_vertical_speed(towed, state_cache):
+    """A slow descent and ascent through 10 m at 0.1 m/s: the quasi-static model's speed
+    coefficient is 0 by construction; the line's is negative (it resists the motion, like
+    drag) and large: a regression guard on the values docs/model.md gives."""
+    c, down, up = speed_coefficient(RovParameters(towed=towed), 0.1, cache=state_cache)
+    assert c < -20.0
+    assert down > up
+
+
+def test_a_run_that_starts_at_rest_stays_at_rest(state_cache, tmp_path, monkeypatch):
+    """The default plant on the dynamic tether, u = 0: the settled line and the ballast
+    trimmed on it hold the ROV; after 5 s it has moved less than 1 mm (measured 3e-5 m).
+    MoorDyn's input folder is gone once the line exists."""
+    import tempfile
+
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    model = RovModel(RovParameters(tether_model=1))
+    assert list(tmp_path.iterdir()) == []
+    assert abs(model.a) < 1e-9
+    for k in range(5000):
+        model.advance(k * 1e-3, 1e-3)
+    assert abs(model.y + 10.0) < 1e-3 and abs(model.v) < 1e-3
+
+
+@pytest.mark.parametrize("params,match", [
+    ({"tether_segments": 5}, r"tether_segments = 5 is invalid: valid is \[10, 400\]"),
+    ({"tether_model": 1, "tether_dt": 1e-3},
+     r"tether_dt = 0.001 s is invalid: valid is \(0, 0.0002837\]"),
+    ({"tether_model": 1, "tether_EA": 1e8},
+     r"tether_dt = 0.00025 s is invalid: valid is \(0, 2.837e-05\]"),
+    ({"tether_model": 2}, r"tether_model = 2 is invalid: valid is one of \{0, 1\}"),
+])
+def test_settings_moordyn_cannot_run_are_refused(params, match):
+    with pytest.raises(ParameterError, match=match):
+        RovParameters(**params).validate()
+
+
+def test_a_line_that_goes_unstable_says_so():
+    """An internal step beyond the line's stability (set after the checks, as a host
+    could not) stops with a message naming it, not with a tether overload."""
+    p = RovParameters()
+    d = line(p, 10.0)
+    try:
+        import moordyn
+
+        moordyn.SetDt(d._sys, 5e-3)
+        with pytest.raises(TetherUnstableError, match=r"the dynamic tether went unstable at "
+                                                        r"t = \d"):
+            for _ in range(2000):
+                d.advance(1e-3, 10.0, 0.0)
+    finally:
+        d.close()
+
+
+def test_the_fmu_refuses_bad_settings_when_initialization_ends(plant_fmu):
+    messages = []
+    with pytest.raises(Exception, match="ExitInitializationMode failed with status 3"), \
+            open_slave(plant_fmu, parameters={"tether_model": 1, "tether_segments": 5},
+                       messages=messages):
+        pass
+    text = [m[3] for m in messages if m[1] >= 3]
+    assert any("tether_segments = 5 is invalid: valid is [10, 400]" in t for t in text), text
+
+
+def test_the_fmu_runs_the_dynamic_tether(plant_fmu):
+    """Through fmpy: the settled line at rest gives the model's force; 2 s later the ROV,
+    at u = 0, is still where it started."""
+    with open_slave(plant_fmu, parameters={"tether_model": 1}) as (s, vr):
+        assert s.getReal([vr["F_c"]])[0] == pytest.approx(257.4, abs=0.5)
+        for k in range(2000):
+            s.doStep(k * 1e-3, 1e-3)
+        y, F_c = s.getReal([vr["y"], vr["F_c"]])
+    assert y == pytest.approx(-10.0, abs=1e-3)
+    assert F_c == pytest.approx(257.4, abs=0.5)
+
+
+_BROKEN = """\
+raise ImportError("libmoordyn.so.2: cannot open shared object file (test)")
+"""
+
+_HOST = """\
+import sys
+sys.path.insert(0, {tests!r})
+from fmpy_driver import open_slave
+messages = []
+try:
+    with open_slave({fmu!r}, parameters={params!r}, messages=messages) as (s, vr):
+        s.doStep(0.0, 0.001)
+        print("ran", s.getReal([vr["y"]])[0])
+except Exception as exc:
+    print("failed", type(exc).__name__)
+for m in messages:
+    print("log", m[1], m[3])
+"""
+
+
+@pytest.mark.parametrize("model", [0, 1])
+def test_a_broken_moordyn_gives_one_clear_message(plant_fmu, tmp_path, model):
+    """A Python whose moordyn does not import (a fake compiled part that fails to load,
+    first on the path): instantiation says so once; tether_model = 0 runs, 1 is refused
+    when initialization ends with the same reason."""
+    (tmp_path / "cmoordyn.py").write_text(_BROKEN)
+    code = _HOST.format(tests=os.path.dirname(__file__), fmu=str(plant_fmu),
+                        params={"tether_model": model})
+    env = dict(os.environ, PYTHONPATH=str(tmp_path))
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         env=env, timeout=120)
+    lines = out.stdout.splitlines()
+    said = [ln for ln in lines if "needs the moordyn package" in ln]
+    assert said and "libmoordyn.so.2: cannot open shared object file" in said[0], out
+    if model == 0:
+        assert len(said) == 1 and any(ln.startswith("ran -10") for ln in lines), out
+    else:
+        assert "failed FMICallException" in lines or any(ln.startswith("failed") for ln in lines)
+        errors = [ln for ln in said if ln.startswith("log 3")]
+        assert errors, textwrap.indent(out.stdout, "  ")
