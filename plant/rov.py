@@ -145,6 +145,11 @@ class RovParameters:
         the water's speed past it."""
         return 0.5 * self.rho * self.C_dx * self.A_x
 
+    def towed_end(self) -> tuple[float, float] | None:
+        """``(c_x, m)`` of the dynamic tether's towed ROV end (its horizontal drag
+        coefficient, N s^2/m^2, and mass, kg), or None when the ROV is held."""
+        return (self.drag_coefficient_x, self.m) if self.towed else None
+
     def dynamic_tether(self) -> DynamicTetherConfig:
         """The dynamic tether's line and numerics."""
         return DynamicTetherConfig(L_c=self.L_c, D_c=self.D_c, C_n=self.C_n, C_t=self.C_t,
@@ -236,7 +241,7 @@ class RovModel:
         root = cache_root()
         return DynamicTether(p.dynamic_tether(), x0, -p.y0, p.U_before,
                              cache=root / "moordyn" if root is not None else None,
-                             towed=(p.drag_coefficient_x, p.m) if p.towed else None)
+                             towed=p.towed_end())
 
     def reset(self, t0: float = 0.0) -> None:
         """Initial state ``(y0, v0)`` at time ``t0`` (s), zero input."""

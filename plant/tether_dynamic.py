@@ -43,14 +43,15 @@ __all__ = [
     "DynamicTetherError",
     "TetherUnstableError",
     "moordyn_problem",
-    "step_limit",
 ]
 
 #: Largest stable internal step over a segment's axial wave time ``l / c``, measured with
 #: MoorDyn's RK2 on this line (25, 50 and 100 segments: stable at 0.53-0.62, unstable from
 #: 0.62-0.88); the parameter's valid range stops at :data:`CFL_MAX`, below all of them.
 CFL_MAX = 0.5
-SEGMENTS_MIN = 10  # below it the line's sag is off by several per cent
+#: Fewest segments: the held (slack) line at rest at 10 m gives 41.7 N at 25 segments
+#: against the quasi-static 41.5 N, but 55.2 N at 20 and 122.8 N at 10 (measured).
+SEGMENTS_MIN = 25
 SEGMENTS_MAX = 400
 SETTLE_TOL = 1e-4  # 1, change of the ROV's force per second of line time at rest
 SETTLE_MAX = 300.0  # s of line time the settling may take
@@ -95,13 +96,8 @@ class DynamicTetherConfig:
 
     def step_max(self) -> float:
         """Largest internal step (s) the line is stable with: :data:`CFL_MAX` times the
-        time an axial wave takes along one segment."""
-        return step_limit(self.L_c / self.segments, self.EA, self.mass_per_length)
-
-
-def step_limit(segment_length: float, EA: float, mass_per_length: float) -> float:
-    """:data:`CFL_MAX` ``l / c`` (s), ``c = sqrt(EA / m)`` the axial wave speed (m/s)."""
-    return CFL_MAX * segment_length / math.sqrt(EA / mass_per_length)
+        time ``l / c`` an axial wave takes along one segment, ``c = sqrt(EA / m)``."""
+        return CFL_MAX * (self.L_c / self.segments) / math.sqrt(self.EA / self.mass_per_length)
 
 
 def moordyn_problem(full: bool = True) -> str | None:
@@ -129,8 +125,8 @@ def check(cfg: DynamicTetherConfig, distance: float = 0.0) -> None:
     (m) is the straight distance from the stern to the ROV at the start."""
     if not SEGMENTS_MIN <= cfg.segments <= SEGMENTS_MAX:
         raise ParameterError("tether_segments", cfg.segments,
-                             f"[{SEGMENTS_MIN}, {SEGMENTS_MAX}] (fewer segments misplace the "
-                             "line's sag by several per cent)")
+                             f"[{SEGMENTS_MIN}, {SEGMENTS_MAX}] (with fewer a slack line's force "
+                             "is off by a third and more)")
     limit = cfg.step_max()
     if not 0.0 < cfg.dt <= limit:
         raise ParameterError(

@@ -79,7 +79,7 @@ def test_a_run_that_starts_at_rest_stays_at_rest(state_cache, tmp_path, monkeypa
 
 
 @pytest.mark.parametrize("params,match", [
-    ({"tether_segments": 5}, r"tether_segments = 5 is invalid: valid is \[10, 400\]"),
+    ({"tether_segments": 5}, r"tether_segments = 5 is invalid: valid is \[25, 400\]"),
     ({"tether_model": 1, "tether_dt": 1e-3},
      r"tether_dt = 0.001 s is invalid: valid is \(0, 0.0002837\]"),
     ({"tether_model": 1, "tether_EA": 1e8},
@@ -115,7 +115,7 @@ def test_the_fmu_refuses_bad_settings_when_initialization_ends(plant_fmu):
                        messages=messages):
         pass
     text = [m[3] for m in messages if m[1] >= 3]
-    assert any("tether_segments = 5 is invalid: valid is [10, 400]" in t for t in text), text
+    assert any("tether_segments = 5 is invalid: valid is [25, 400]" in t for t in text), text
 
 
 def test_the_fmu_runs_the_dynamic_tether(plant_fmu):
@@ -167,6 +167,6 @@ def test_a_broken_moordyn_gives_one_clear_message(plant_fmu, tmp_path, model):
     if model == 0:
         assert len(said) == 1 and any(ln.startswith("ran -10") for ln in lines), out
     else:
-        assert "failed FMICallException" in lines or any(ln.startswith("failed") for ln in lines)
+        assert "failed FMICallException" in lines, out.stdout
         errors = [ln for ln in said if ln.startswith("log 3")]
         assert errors, textwrap.indent(out.stdout, "  ")

@@ -23,8 +23,7 @@ def line(p: RovParameters, depth: float, cache=None, **numerics) -> DynamicTethe
     ``segments`` / ``dt`` of :meth:`RovParameters.dynamic_tether`."""
     cfg = replace(p.dynamic_tether(), **numerics)
     x0 = tether_table(p.tether(p.U_before)).offset(depth)
-    return DynamicTether(cfg, x0, depth, p.U_before, cache,
-                         towed=(p.drag_coefficient_x, p.m) if p.towed else None)
+    return DynamicTether(cfg, x0, depth, p.U_before, cache, towed=p.towed_end())
 
 
 def rest_force(p: RovParameters, depth: float, cache=None, **numerics) -> tuple[float, float]:
