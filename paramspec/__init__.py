@@ -95,7 +95,7 @@ class Spec:
 
 
 def param(
-    default: float | bool,
+    default: float | int | bool,
     unit: str,
     description: str,
     *,
