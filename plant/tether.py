@@ -136,11 +136,13 @@ def solve_tether(
         x = math.sqrt(max(cfg.L_c**2 - depth**2, 0.0)) if cfg.towed else cfg.x_c
         guess = (max(1000.0 * cfg.U**2, cfg.drag_x), math.atan2(-depth, x))
 
-    def miss(p):
-        end = _shoot(cfg, rhs, p[0], p[1])[0]
+    def residual(end):
         if cfg.towed:  # the line's pull forward at the ROV balances its drag
             return [end[0] * math.cos(end[1]) / cfg.drag_x - 1.0, end[3] + depth]
         return [end[2] - cfg.x_c, end[3] + depth]
+
+    def miss(p):
+        return residual(_shoot(cfg, rhs, p[0], p[1])[0])
 
     try:
         res = root(miss, [math.log(guess[0]), guess[1]], method="hybr", options={"xtol": 1e-12})
@@ -148,8 +150,8 @@ def solve_tether(
     except (ValueError, OverflowError, ZeroDivisionError) as exc:  # a trial line went slack
         raise TetherSolveError(
             f"tether equilibrium at depth {depth:g} m did not converge ({exc})") from None
-    err = math.hypot(cfg.L_c * miss(res.x)[0] if cfg.towed else end[2] - cfg.x_c,
-                     end[3] + depth)
+    first, second = residual(end)
+    err = math.hypot(cfg.L_c * first if cfg.towed else first, second)
     if not res.success and err > 1e-6:
         raise TetherSolveError(
             f"tether equilibrium at depth {depth:g} m did not converge (miss {err:.3g} m)"

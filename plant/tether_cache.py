@@ -97,20 +97,29 @@ def store(table: TetherTable, folder: Path) -> None:
     record = {"version": CODE_VERSION, "config": asdict(table.cfg), "q0": table.q0,
               "dq": table.dq, "depths": table.depths, "forces": table.forces,
               "offsets": table.offsets}
-    tmp = None
+    with contextlib.suppress(OSError):
+        write_atomically(entry_path(table.cfg, folder), lambda tmp: _dump(record, tmp))
+
+
+def _dump(record: dict, path: str) -> None:
+    with open(path, "w") as f:
+        json.dump(record, f)
+
+
+def write_atomically(path: Path, write) -> None:
+    """Make ``path`` by ``write(tmp)`` into a temporary file of its folder (created if
+    missing), then a rename: a reader sees no file or a whole one. The temporary file
+    goes if anything fails; the failure is raised."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-", suffix=path.suffix)
+    os.close(fd)
     try:
-        folder.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=folder, prefix=".tmp-", suffix=".json")
-        with os.fdopen(fd, "w") as f:
-            json.dump(record, f)
-        os.replace(tmp, entry_path(table.cfg, folder))
-        tmp = None
-    except OSError:
-        pass
-    finally:
-        if tmp is not None:
-            with contextlib.suppress(OSError):
-                os.unlink(tmp)
+        write(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
 
 
 def cached_table(cfg: TetherConfig) -> TetherTable:

@@ -36,6 +36,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from paramspec import ParameterError, RovError
+from plant.tether_cache import write_atomically
 
 __all__ = [
     "DynamicTether",
@@ -349,26 +350,12 @@ class DynamicTether:
     def _store(self, cache: Path | None, key: str) -> None:
         if cache is None:
             return
-        tmp = None
-        try:
-            cache.mkdir(parents=True, exist_ok=True)
-            fd, tmp = tempfile.mkstemp(dir=cache, prefix=".tmp-", suffix=".state")
-            os.close(fd)
-            self._md.SaveState(self._sys, tmp)
-            os.replace(tmp, cache / f"{key}.state")
-            tmp = None
-            fd, tmp = tempfile.mkstemp(dir=cache, prefix=".tmp-", suffix=".json")
-            with os.fdopen(fd, "w") as fh:
-                json.dump({"t": self._md_t, "X": self._X, "F_c": self.F_c, "F_x": self.F_x,
-                           "x_rov": self.x_rov, "u_rov": self.u_rov}, fh)
-            os.replace(tmp, cache / f"{key}.json")
-            tmp = None
-        except (OSError, RuntimeError):
-            pass
-        finally:
-            if tmp is not None:
-                with contextlib.suppress(OSError):
-                    os.unlink(tmp)
+        record = json.dumps({"t": self._md_t, "X": self._X, "F_c": self.F_c, "F_x": self.F_x,
+                             "x_rov": self.x_rov, "u_rov": self.u_rov})
+        with contextlib.suppress(OSError, RuntimeError):
+            write_atomically(cache / f"{key}.state",
+                             lambda tmp: self._md.SaveState(self._sys, tmp))
+            write_atomically(cache / f"{key}.json", lambda tmp: Path(tmp).write_text(record))
 
     def set_flow(self, U: float) -> None:
         """The flow speed past the system from now on (m/s)."""
