@@ -30,7 +30,10 @@ MAX_STEPS = 1_000_000_000
 
 def is_multiple(x: float, step: float, rtol: float = 1e-9) -> bool:
     """Whether ``x`` is a whole, positive multiple of ``step`` within ``rtol`` of ``x``."""
-    m = round(x / step)
+    q = x / step
+    if not math.isfinite(q):  # overflowed (1e306 / 1e-3): no whole number of steps
+        return False
+    m = round(q)
     return m >= 1 and abs(m * step - x) <= rtol * abs(x)
 
 
@@ -95,12 +98,13 @@ class RunConfig:
             raise ConfigError(f"dt = {self.dt!r} s is invalid: valid is (0, inf)")
         if not math.isfinite(self.t0):
             raise ConfigError(f"t0 = {self.t0!r} s is invalid: must be finite")
+        steps = self.duration / self.dt  # inf when it overflows: too many as well
+        if not steps <= MAX_STEPS * (1 + 1e-9):
+            raise ConfigError(f"duration / dt = {steps:.3g} steps is too many: valid is at "
+                              f"most {MAX_STEPS:.0e} steps a run")
         if not is_multiple(self.duration, self.dt):
             raise ConfigError(f"duration = {self.duration!r} s is invalid: valid are whole "
                               f"multiples of dt = {self.dt!r} s")
-        if self.steps > MAX_STEPS:
-            raise ConfigError(f"duration / dt = {self.steps:.3g} steps is too many: valid is at "
-                              f"most {MAX_STEPS:.0e} steps a run")
         if self.coupling not in COUPLINGS:
             raise ConfigError(f"coupling {self.coupling!r} is invalid: valid are "
                               f"{', '.join(COUPLINGS)}")
@@ -110,12 +114,12 @@ class RunConfig:
             raise ConfigError(f"noise_seed = {self.noise_seed!r} is invalid: valid are integers >= 0")
         if self.output_interval is not None:
             oi = self.output_interval
+            if math.isfinite(oi) and oi > self.duration * (1 + 1e-9):
+                raise ConfigError(f"output interval {oi!r} s is invalid: valid is at most the "
+                                  f"duration {self.duration!r} s")
             if not (math.isfinite(oi) and oi > 0 and is_multiple(oi, self.dt)):
                 raise ConfigError(f"output interval {oi!r} s is invalid: valid are whole "
                                   f"multiples of dt = {self.dt!r} s")
-            if oi > self.duration * (1 + 1e-9):
-                raise ConfigError(f"output interval {oi!r} s is invalid: valid is at most the "
-                                  f"duration {self.duration!r} s")
 
 
 def parse_overrides(items: list[str], fmus: tuple[str, ...] = ("regulator", "plant"),

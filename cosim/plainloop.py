@@ -10,8 +10,9 @@ import numpy as np
 
 from cosim.config import RunConfig
 from cosim.noise import MeasurementNoise
+from cosim.outcome import RunInfo, RunStatus
 from cosim.regulators import REGULATORS, plain_parameters
-from cosim.results import SIGNALS, RunInfo, RunStatus, SimulationResult
+from cosim.results import SIGNALS, SimulationResult
 from plant.rov import RovModel, RovParameters
 
 __all__ = ["run_plain"]

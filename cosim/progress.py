@@ -147,13 +147,15 @@ class Counter:
         self.quiet, self.stream = quiet, stream if stream is not None else sys.stderr
         self.tty = self.stream.isatty() if tty is None else tty
         self.plain_every, self.clock = plain_every, clock
-        self.start = self.last = clock()
+        self.last = clock()
+        self.first: float | None = None  # when the first run finished: the rate counts from it
         self.done = self.failed = 0
 
     def begin(self, total: int) -> None:
-        """Start counting ``total`` runs from now (the rate and ETA count from here)."""
+        """Start counting ``total`` runs from now."""
         self.total, self.done, self.failed = total, 0, 0
-        self.start = self.last = self.clock()
+        self.last = self.clock()
+        self.first = None
 
     def say(self, text: str) -> None:
         """One whole line (unless quiet)."""
@@ -163,12 +165,13 @@ class Counter:
 
     def line(self, now: float) -> str:
         """The progress text at clock time ``now``."""
-        elapsed = max(now - self.start, 1e-9)
         text = f"{self.label}: {self.done}/{self.total} runs"
         if self.failed:
             text += f" ({self.failed} failed)"
-        if self.done:
-            rate = self.done / elapsed
+        # The rate of the runs themselves: from the first run's end, so that the workers'
+        # start-up before it does not count as a slow run.
+        if self.done >= 2 and self.first is not None and now > self.first:
+            rate = (self.done - 1) / (now - self.first)
             text += (f", {rate * 60:.3g} runs/min, ETA "
                      f"{format_seconds((self.total - self.done) / rate)}")
         return text
@@ -177,9 +180,11 @@ class Counter:
         """One more run finished."""
         self.done += 1
         self.failed += failed
+        now = self.clock()
+        if self.first is None:
+            self.first = now
         if self.quiet:
             return
-        now = self.clock()
         if self.tty:
             self.stream.write("\r\x1b[K" + self.line(now))
             self.stream.flush()

@@ -3,9 +3,11 @@ it wraps (for the FMI-free reference loop) and the parameters that make the choi
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from collections.abc import Callable
+from dataclasses import dataclass, field, fields
 
 from paramspec import specs
+from plant.rov import RovParameters
 from regulator.inverse import InverseDynamics, InverseParameters
 from regulator.law import LfmParameters, LfmRegulator
 from regulator.pid import PidParameters, PidRegulator
@@ -29,6 +31,9 @@ class RegulatorChoice:
         The plain regulator class and its parameter dataclass.
     parameters : dict
         Parameter values that distinguish this choice (set in the FMU).
+    model : callable, optional
+        For a controller that carries a model of the plant: the plant values it is told
+        (those of the nominal plant a run designs for, as its own parameters).
     """
 
     name: str
@@ -37,6 +42,14 @@ class RegulatorChoice:
     law: type
     params: type
     parameters: dict = field(default_factory=dict)
+    model: Callable[[dict], dict] | None = None
+
+
+def _inverse_model(plant: dict) -> dict:
+    """The nominal plant's values that the inverse-dynamics controller's model takes
+    (its parameters named as the plant's)."""
+    names = {f.name for f in fields(InverseParameters)} & {f.name for f in fields(RovParameters)}
+    return {k: v for k, v in plant.items() if k in names}
 
 
 REGULATORS: dict[str, RegulatorChoice] = {
@@ -46,7 +59,7 @@ REGULATORS: dict[str, RegulatorChoice] = {
                         LfmParameters, {"exit_prediction": True}),
         RegulatorChoice("pid", "PID", "PidRegulator", PidRegulator, PidParameters),
         RegulatorChoice("inverse", "inverse dynamics", "InverseDynamics", InverseDynamics,
-                        InverseParameters),
+                        InverseParameters, model=_inverse_model),
     )
 }
 

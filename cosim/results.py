@@ -3,20 +3,20 @@
 from __future__ import annotations
 
 import math
+import os
+import stat
 from dataclasses import dataclass
-from enum import StrEnum
 from pathlib import Path
-from typing import IO, Any
+from typing import IO
 
 import numpy as np
 
 import plant.signals as plant_sig
 import regulator.signals as reg_sig
-from cosim.config import RunConfig
 from cosim.metrics import Metrics
-from task.signals import Task
+from cosim.outcome import RunInfo, RunStatus
 
-__all__ = ["SIGNALS", "CsvStream", "RunInfo", "RunStatus", "SimulationResult", "json_safe"]
+__all__ = ["SIGNALS", "CsvStream", "SimulationResult", "json_safe"]
 
 #: Recorded signals, in CSV column order, with their SI units (from the FMUs'
 #: declarations). ``y`` is the true position, ``y_m`` the measurement the regulator got
@@ -29,96 +29,6 @@ SIGNALS: dict[str, str] = {
     **{s.name: s.unit for s in (plant_sig.F_P, plant_sig.F_C)},
     "y_m": reg_sig.Y.unit,
 }
-
-
-class RunStatus(StrEnum):
-    """How a run ended."""
-
-    COMPLETED = "completed"
-    FAILED = "failed"
-    INTERRUPTED = "interrupted"
-
-
-@dataclass(frozen=True, kw_only=True)
-class RunInfo:
-    """What ran and how it ended (the ``"run"`` object of a run's JSON).
-
-    Attributes
-    ----------
-    task : Task
-        The task signal.
-    duration_s, dt_s, t0_s : float
-        Requested duration, communication step and start time (s).
-    coupling : str
-        Data-exchange order.
-    noise_std_m : float
-        Measurement noise (m).
-    noise_seed : int
-        Its seed.
-    regulator_fmu, plant_fmu : dict or None
-        The FMUs that ran (path, model name, identifier, GUID); None for plain models.
-    regulator_parameters, plant_parameters : dict
-        The overrides set in the FMUs.
-    status : RunStatus
-        Completed, failed or interrupted.
-    stop_reason : str
-        Why and when it stopped early ("" when completed).
-    steps : int
-        Communication steps taken.
-    wall_time_s : float or None
-        Wall time of the stepping loop (s).
-    t_end_s : float
-        Time reached (s).
-    output_interval_s : float
-        Interval of the recorded rows (s).
-    signal : str or None
-        The stop signal's name when interrupted by one.
-    energy_J : float or None
-        Electrical energy the thruster drew over the run (J; the plant's ``E_el`` at the
-        end), None when the plant does not report it (plain models, another plant FMU).
-    """
-
-    task: Task
-    duration_s: float
-    dt_s: float
-    t0_s: float
-    coupling: str
-    noise_std_m: float
-    noise_seed: int
-    regulator_fmu: dict[str, str] | None = None
-    plant_fmu: dict[str, str] | None = None
-    regulator_parameters: dict[str, Any]
-    plant_parameters: dict[str, Any]
-    status: RunStatus
-    stop_reason: str
-    steps: int
-    wall_time_s: float | None
-    t_end_s: float
-    output_interval_s: float
-    signal: str | None = None
-    energy_J: float | None = None
-
-    @classmethod
-    def of(cls, config: RunConfig, *, status: RunStatus, stop_reason: str, steps: int,
-           wall_time_s: float | None, **fmus: Any) -> RunInfo:
-        """The record of a run of ``config`` that took ``steps`` steps and ended so;
-        ``fmus`` are the FMU fields (identities and converted parameters)."""
-        return cls(task=config.task, duration_s=config.duration, dt_s=config.dt,
-                   t0_s=config.t0, coupling=config.coupling, noise_std_m=config.noise_std,
-                   noise_seed=config.noise_seed,
-                   regulator_parameters=fmus.pop("regulator_parameters",
-                                                 dict(config.regulator_parameters)),
-                   plant_parameters=fmus.pop("plant_parameters", dict(config.plant_parameters)),
-                   status=status, stop_reason=stop_reason, steps=steps, wall_time_s=wall_time_s,
-                   t_end_s=config.t0 + steps * config.dt,
-                   output_interval_s=config.decimation * config.dt, **fmus)
-
-    def as_dict(self) -> dict[str, Any]:
-        """The JSON object, keys in declaration order (``task`` as a dict)."""
-        out = {name: getattr(self, name) for name in self.__dataclass_fields__}
-        out["task"] = vars(self.task) | {}
-        out["status"] = str(self.status)
-        return out
 
 
 def json_safe(obj):
@@ -182,6 +92,29 @@ class SimulationResult:
         with CsvStream(path) as stream:
             stream.write(self.data[: self.n])
 
+
+
+def csv_holdings(path: Path) -> tuple[int, float | None]:
+    """The rows of samples a CSV file written by :class:`CsvStream` holds and the last
+    one's time (s; None for no rows). A last line cut short (its writer killed) is
+    removed first, so that the file is whole rows only."""
+    with open(path, "rb+") as fh:
+        if not stat.S_ISREG(os.fstat(fh.fileno()).st_mode):  # /dev/full reads zeros forever
+            raise OSError(f"{path} is not a regular file")
+        newlines = sum(block.count(b"\n") for block in iter(lambda: fh.read(1 << 20), b""))
+        size = fh.tell()
+        fh.seek(max(size - 4096, 0))
+        tail = fh.read()
+        cut = len(tail) - (tail.rfind(b"\n") + 1)  # bytes after the last newline
+        if cut:
+            fh.truncate(size - cut)
+            tail = tail[:-cut]
+    rows = max(newlines - 1, 0)  # less the header's line
+    last = tail.rstrip(b"\n").rsplit(b"\n", 1)[-1]
+    try:
+        return rows, (float(last.split(b",", 1)[0]) if rows else None)
+    except ValueError:
+        return rows, None
 
 
 def _write_rows(fh: IO[str], rows: np.ndarray) -> None:

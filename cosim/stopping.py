@@ -1,10 +1,13 @@
 """Ending a run on a signal: SIGINT, SIGTERM and SIGHUP stop it between two steps.
 
-Inside :func:`deferred` (the master's run) a stop signal only sets a flag that the loop
-reads once a step: an exception raised at an arbitrary point could land inside an FMU's
-Python code (pythonfmu then destroys the instance) or in the middle of a CSV write. A
-second signal, or one outside a run once :func:`install` is called (the CLI), raises
-:class:`Interrupted`, so the ``finally`` clauses still remove temporary files.
+Inside :func:`deferred` (the master's stepping loop, writing a run's files) a stop signal
+only sets a flag that the loop reads once a step: an exception raised at an arbitrary
+point could land inside an FMU's Python code (pythonfmu then destroys the instance) or
+in the middle of a CSV write. A second signal, or one outside (an FMU's initialization,
+a figure, a model description being read) once :func:`install` is called (the CLI),
+raises :class:`Interrupted`, so the ``finally`` clauses still remove temporary files.
+:class:`Interrupted` is a :class:`BaseException`: no ``except Exception`` swallows or
+relabels it; the CLI handles it once, at the top.
 """
 
 from __future__ import annotations
@@ -14,8 +17,8 @@ import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
 
-__all__ = ["STOP_SIGNALS", "Interrupted", "deferred", "die_with_parent", "install", "received",
-           "signal_name"]
+__all__ = ["STOP_SIGNALS", "Interrupted", "deferred", "die_with_parent", "install", "live",
+           "received", "reset", "signal_name"]
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 
@@ -32,7 +35,7 @@ def die_with_parent() -> None:
         pass
 
 
-class Interrupted(Exception):  # noqa: N818 (the word users see)
+class Interrupted(BaseException):
     """A stop signal arrived; ``exit_code`` is the shell's 128 + signal number."""
 
     def __init__(self, signum: int) -> None:
@@ -44,6 +47,7 @@ class Interrupted(Exception):  # noqa: N818 (the word users see)
 class _State:
     received: int | None = None
     depth = 0
+    live = 0  # inside live(): the first signal raises, deferred or not
     flag = None  # ctypes.c_int, made on first use: the C loop's view of `received`
 
 
@@ -60,14 +64,21 @@ def _handler(signum: int, _frame) -> None:
     _State.received = signum
     if _State.flag is not None:
         _State.flag.value = signum
-    if _State.depth and first:
+    if _State.depth and first and not _State.live:
         return
     raise Interrupted(signum)
 
 
 def received() -> int | None:
-    """The stop signal received during the current or last run, if any."""
+    """The stop signal received since the last :func:`reset`, if any."""
     return _State.received
+
+
+def reset() -> None:
+    """Forget a stop signal received before (a new run starts)."""
+    _State.received = None
+    if _State.flag is not None:
+        _State.flag.value = 0
 
 
 def flag():
@@ -80,6 +91,20 @@ def flag():
     return _State.flag
 
 
+@contextmanager
+def live() -> Iterator[None]:
+    """Within, even inside :func:`deferred`: a stop signal raises :class:`Interrupted` at
+    once (work that must end promptly and leaves nothing half-written: an FMU's
+    initialization)."""
+    _State.live += 1
+    try:
+        if _State.received is not None and _State.depth:
+            raise Interrupted(_State.received)
+        yield
+    finally:
+        _State.live -= 1
+
+
 def install() -> None:
     """Make the stop signals raise :class:`Interrupted` (outside :func:`deferred`)."""
     for s in STOP_SIGNALS:
@@ -89,12 +114,10 @@ def install() -> None:
 @contextmanager
 def deferred() -> Iterator[None]:
     """Within: the first stop signal sets the flag :func:`received` reads (main thread
-    only; elsewhere signals cannot be caught and nothing changes)."""
+    only; elsewhere signals cannot be caught and nothing changes). A signal received
+    before is kept: :func:`reset` forgets it."""
     main = threading.current_thread() is threading.main_thread()
     previous = {}
-    _State.received = None
-    if _State.flag is not None:
-        _State.flag.value = 0
     _State.depth += 1
     if main:
         for s in STOP_SIGNALS:

@@ -13,7 +13,6 @@ import json
 import math
 import operator
 import os
-import pickle
 import struct
 import sys
 import threading
@@ -26,7 +25,7 @@ from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real
 from pythonfmu.enums import Fmi2Status
 from pythonfmu.variables import Boolean
 
-from paramspec import ParameterError, Signal, SlaveSpec, specs
+from paramspec import ParameterError, RovError, Signal, SlaveSpec, fmu_state, specs
 
 __all__ = ["AccessTables", "check_step", "register_parameters", "register_signals"]
 
@@ -159,10 +158,17 @@ def _getter(kind: str, zero: Any):
     def get(self, vrs):
         table = self._tables.get[kind]
         try:
-            return [table[vr]() for vr in vrs]
+            values = [table[vr]() for vr in vrs]
         except KeyError:
             _refuse(self, vrs, kind, table)
             return [zero] * len(vrs)
+        if kind == "Real" and not all(map(math.isfinite, values)):
+            bad = ", ".join(f"{self.vars[vr].name} = {x!r}" for vr, x in zip(vrs, values,
+                                                                             strict=True)
+                            if not math.isfinite(x))
+            log_error(self, f"values that are not finite ({bad}): the inputs are beyond what "
+                            "the model represents")
+        return values
     get.__name__ = f"get_{kind.lower()}"
     return get
 
@@ -203,32 +209,110 @@ def set_string(self, vrs, values):
 
 
 #: A slave's attributes that are FMI machinery, not state: pythonfmu's registry of
-#: variables (getters that close over the slave), its log and identity, our access tables.
+#: variables (getters that close over the slave), its log and identity, our access tables,
+#: and what the slave found of the machine it runs on (whether moordyn imports).
 _NOT_STATE = frozenset({"vars", "log_queue", "_tables", "_fast", "_input_bounds",
                         "instance_name", "resources", "visible", "guid", "author",
-                        "license", "version", "copyright",
+                        "license", "version", "copyright", "_moordyn",
                         "modelName", "description", "default_experiment"})
 
 
-def _get_fmu_state(self) -> dict[str, Any]:
+class _Refused:
+    """A state that could not be taken or read, and why: setting it is an error."""
+
+    __slots__ = ("reason",)
+
+    def __init__(self, reason: str) -> None:
+        self.reason = reason
+
+
+def _state_of(slave) -> dict[str, Any]:
+    return {k: v for k, v in vars(slave).items() if k not in _NOT_STATE}
+
+
+def _get_fmu_state(self):
     """A deep copy of everything else: the model or law object with all its internal
-    state, the inputs, the parameters, the flags (initialized, failed)."""
-    return copy.deepcopy({k: v for k, v in vars(self).items() if k not in _NOT_STATE})
+    state, the inputs, the parameters, the flags (initialized, failed). A slave whose
+    state cannot be copied (``_state_refusal()`` says why) logs an error and gives none."""
+    refusal = getattr(self, "_state_refusal", lambda: None)()
+    if refusal is None:
+        try:
+            return copy.deepcopy(_state_of(self))
+        except (TypeError, copy.Error) as exc:
+            refusal = f"the slave's state cannot be copied ({exc})"
+    log_error(self, f"fmi2GetFMUstate refused: {refusal}")
+    return _Refused(refusal)
 
 
-def _set_fmu_state(self, state: dict[str, Any]) -> None:
+def _check_attributes(state, reference: dict[str, Any]) -> None:
+    """Raise :class:`paramspec.fmu_state.StateError` unless ``state`` has the attributes
+    of ``reference`` (a slave's), each value of the same type."""
+    if not isinstance(state, dict):
+        raise fmu_state.StateError("the state is not a table of attributes")
+    if set(state) != set(reference):
+        raise fmu_state.StateError(
+            f"the state's attributes are not this slave's (missing "
+            f"{sorted(set(reference) - set(state))}, unknown "
+            f"{sorted(set(state) - set(reference))})")
+    for name, value in state.items():
+        fmu_state.check_like(value, reference[name], name)
+
+
+def _set_fmu_state(self, state) -> None:
+    """Every attribute of ``state`` at once, each checked against this slave's own (the
+    same names, each value of the same type); nothing changes if one is refused."""
+    if isinstance(state, _Refused):
+        log_error(self, f"fmi2SetFMUstate refused: {state.reason}")
+        return
+    try:
+        _check_attributes(state, _state_of(self))
+    except fmu_state.StateError as exc:
+        log_error(self, f"fmi2SetFMUstate refused: {exc}")
+        return
     # A copy again: the host may set one state any number of times.
     for name, value in copy.deepcopy(state).items():
         setattr(self, name, value)
 
 
-def _fmu_state_to_bytes(state: dict[str, Any]) -> bytes:
-    return pickle.dumps(state, protocol=pickle.HIGHEST_PROTOCOL)
+def _fmu_state_to_bytes(cls, state) -> bytes:
+    # Data only (paramspec.fmu_state): a state travels as a file and must never run code.
+    if isinstance(state, _Refused):  # never handed to the host (the shim frees it): empty
+        return fmu_state.encode(cls.__name__, {})
+    return fmu_state.encode(cls.__name__, state)
 
 
-def _fmu_state_from_bytes(data: bytes) -> dict[str, Any]:
-    # Bytes this FMU serialized for the host (FMI trusts the host with its own states).
-    return pickle.loads(data)
+def _fmu_state_from_bytes(cls, data: bytes):
+    # Never raises (pythonfmu would make that fmi2Fatal): a refusal is set as an error.
+    try:
+        return fmu_state.decode(cls.__name__, data)
+    except fmu_state.StateError as exc:
+        return _Refused(str(exc))
+
+
+#: The instance name of the slaves made to know a class's attributes (never claimed).
+_REFERENCE = "rovfmu-state-reference"
+_REFERENCES: dict[type, dict[str, Any]] = {}
+
+
+def _reference_state(cls) -> dict[str, Any]:
+    """The state of a fresh ``cls`` slave (made once): the attributes and types a state
+    of that class must have."""
+    if cls not in _REFERENCES:
+        _REFERENCES[cls] = _state_of(cls(instance_name=_REFERENCE, resources="", visible=False))
+    return _REFERENCES[cls]
+
+
+def _check_state(cls, data: bytes) -> str | None:
+    """Why the serialized state ``data`` cannot be read into a ``cls`` slave, or None:
+    the shim asks before handing the bytes on."""
+    state = _fmu_state_from_bytes(cls, data)
+    if isinstance(state, _Refused):
+        return state.reason
+    try:
+        _check_attributes(state, _reference_state(cls))
+    except fmu_state.StateError as exc:
+        return str(exc)
+    return None
 
 
 # The shim's fast path (cosim/fmi/shim/fmu_shim.c, "fast path"). pythonfmu's binary builds
@@ -316,6 +400,16 @@ class FastPath:
         """Write the slave's outputs into the buffer."""
         self._pack(self.buffer, 0, *self._outputs(slave))
 
+    def outputs(self) -> memoryview:
+        """The outputs in the buffer, as of the last :meth:`push`."""
+        return memoryview(self.buffer)[: self._offset // 8]
+
+    @staticmethod
+    def values_of(slave: Fmi2Slave) -> tuple[float, ...]:
+        """The slave's outputs now, in the buffer's order (for a slave with no fast path)."""
+        return tuple(float(v.getter()) for v in slave.vars.values()
+                     if v.causality == Fmi2Causality.output and type(v).__name__ in _KIND_CODE)
+
     def refresh(self, slave: Fmi2Slave) -> bool:
         """Write the slave's input values into the buffer (after a call through pythonfmu,
         which may have set them); True if every one is finite and within its bounds."""
@@ -332,16 +426,35 @@ def _fast_publish(self, dirty: int) -> None:
     if dirty:
         fast.pull(self)
     fast.push(self)
+    if not all(map(math.isfinite, fast.outputs())):  # a get that would hand them over
+        _refuse_outputs(self, None, fast.outputs())
 
 
 def _fast_step(self, current_time: float, step_size: float, dirty: int) -> bool:
     fast = self._fast
     if dirty:
         fast.pull(self)
+    step = type(self).do_step  # the outputs' check below replaces fast_access's own
     try:
-        return self.do_step(current_time, step_size)
+        ok = getattr(step, "unchecked", step)(self, current_time, step_size)
     finally:
         fast.push(self)  # also after a failed step: its outputs say why (tether_overload)
+    if ok and not all(map(math.isfinite, fast.outputs())):
+        return _refuse_outputs(self, current_time, fast.outputs())
+    return ok
+
+
+def _refuse_outputs(self, current_time: float | None, values) -> bool:
+    """Log the outputs a step left non-finite (inputs finite but beyond what the model
+    represents, such as 1e308 m): the step fails instead of answering fmi2OK."""
+    names = [v.name for v in self.vars.values() if v.causality == Fmi2Causality.output
+             and type(v).__name__ in _KIND_CODE]
+    bad = ", ".join(f"{n} = {x!r}" for n, x in zip(names, values, strict=True)
+                    if not math.isfinite(x))
+    when = "the inputs set" if current_time is None else f"doStep at t = {current_time!r} s"
+    log_error(self, f"{when} left outputs that are not finite ({bad}): the inputs are beyond "
+                    "what the model represents")
+    return False
 
 
 def _fast_pull(self) -> None:
@@ -382,8 +495,8 @@ _ACCESSORS = {
     "get_string": get_string, "set_real": set_real, "set_integer": set_integer,
     "set_boolean": set_boolean, "set_string": set_string,
     "_get_fmu_state": _get_fmu_state, "_set_fmu_state": _set_fmu_state,
-    "_fmu_state_to_bytes": staticmethod(_fmu_state_to_bytes),
-    "_fmu_state_from_bytes": staticmethod(_fmu_state_from_bytes),
+    "_fmu_state_to_bytes": classmethod(_fmu_state_to_bytes),
+    "_fmu_state_from_bytes": classmethod(_fmu_state_from_bytes),
     "_fast_publish": _fast_publish, "_fast_step": _fast_step, "_fast_pull": _fast_pull,
     "_fast_refresh": _fast_refresh, "_fast_messages": _fast_messages,
 }
@@ -401,10 +514,25 @@ def fast_access(cls: type) -> type:
 
     def registered_init(self, **kwargs):
         init(self, **kwargs)
-        _CREATED[threading.get_ident()] = weakref.ref(self)
+        if kwargs.get("instance_name") != _REFERENCE:  # a reference is never claimed
+            _CREATED[threading.get_ident()] = weakref.ref(self)
 
     cls.__init__ = registered_init
-    sys.modules[cls.__module__]._rovfmu_claim = _claim  # what the shim looks for
+    step = cls.do_step
+
+    def checked_step(self, current_time, step_size):  # pythonfmu's path; the fast one checks
+        ok = step(self, current_time, step_size)    # its buffer instead (_fast_step)
+        if not ok:
+            return ok
+        values = FastPath.values_of(self)
+        return ok if all(map(math.isfinite, values)) else _refuse_outputs(
+            self, current_time, values)
+
+    checked_step.unchecked = step
+    cls.do_step = checked_step
+    module = sys.modules[cls.__module__]
+    module._rovfmu_claim = _claim  # what the shim looks for
+    module._rovfmu_check_state = lambda data: _check_state(cls, data)
     return cls
 
 
@@ -473,6 +601,7 @@ def regulator_adapter(law_cls: type, spec: SlaveSpec):
         self._tables = AccessTables(self)
         self._initialized = False
         self._failed = None  # message of the error that stops this instance
+        self._step = (None, 0)  # (step size, its periods or the error), for do_step
         self._law.evaluate(*read_inputs(self))
 
     def describe(values) -> str:
@@ -481,7 +610,7 @@ def regulator_adapter(law_cls: type, spec: SlaveSpec):
     def exit_initialization_mode(self):
         try:
             self._law = law_cls(params_from(self, params_cls))
-        except ParameterError as exc:
+        except RovError as exc:  # a bad parameter, or a model that cannot be built
             self._failed = str(exc)
             log_error(self, self._failed)
             return
@@ -518,6 +647,9 @@ def regulator_adapter(law_cls: type, spec: SlaveSpec):
             log_error(self, f"non-finite input: {describe(values)}")
             return
         self._law.evaluate(*values)
+        outputs = FastPath.values_of(self)
+        if not all(map(math.isfinite, outputs)):
+            _refuse_outputs(self, None, outputs)
 
     def fast_inputs_changed(self, values):
         self._law.evaluate(*values)  # finite: the shim checked them
@@ -525,6 +657,8 @@ def regulator_adapter(law_cls: type, spec: SlaveSpec):
     methods = {"_setup_regulator": setup, "exit_initialization_mode": exit_initialization_mode,
                "do_step": do_step, "_inputs_changed": _inputs_changed,
                "_fast_inputs_changed": fast_inputs_changed, "_fast_outputs": fast_outputs}
+
+    fmu_state.allow(law_cls, params_cls)
 
     def decorate(cls: type) -> type:
         for name, fn in methods.items():

@@ -22,6 +22,15 @@ The same steady state gives the operating point (:meth:`Thruster.operating_point
 propeller speed ``n``, the armature current ``I_a = (U - k_e w_m) / R_a``, the
 electrical power ``P_el = U I_a`` and the shaft power ``P_shaft = 2 pi n Q``. Inside the
 dead zone the motor stands still and draws its stall current ``U / R_a``.
+
+What the control ``u`` asks of the motor is the driver's business (:class:`Drive`): the
+plain voltage drive sets ``U = k_u u``; the thrust-linearised drive (what an ESC's thrust
+scaling does, e.g. ArduPilot's ``MOT_THST_EXPO``) reads ``u`` as a thrust request,
+``F = F_side ((1 - e) |u| + e u^2) sign(u)`` with ``F_side`` the thruster's static thrust
+at full command that way, and sets the voltage whose static thrust at rest is that
+(:meth:`Thruster.control_for` at ``v = 0``). At ``e = 0`` the request is linear in ``u``;
+at ``e = 1`` it is quadratic, like the voltage drive's thrust. In motion the thrust
+differs from the request as the inflow makes it.
 """
 
 from __future__ import annotations
@@ -32,7 +41,7 @@ from typing import NamedTuple
 
 from paramspec import param, validate
 
-__all__ = ["OperatingPoint", "PropulsionParameters", "Thruster"]
+__all__ = ["DRIVES", "Drive", "OperatingPoint", "PropulsionParameters", "Thruster"]
 
 
 @dataclass(frozen=True)
@@ -188,3 +197,58 @@ class Thruster:
     def dforce_du(self, u: float, v: float, du: float = 1e-6) -> float:
         """dF_p/du (N per unit of u) by central difference."""
         return (self.force(u + du, v) - self.force(u - du, v)) / (2.0 * du)
+
+
+#: The drives by their FMU parameter value: 0 = voltage, 1 = thrust-linearised.
+DRIVES = {0: "voltage", 1: "thrust-linearised"}
+
+
+class Drive:
+    """The motor driver: control ``u`` (1) to the voltage command ``u_v = U / k_u`` (1).
+
+    Parameters
+    ----------
+    thruster : Thruster
+        The thruster it drives (its static thrust map sets the thrust-linearised drive).
+    kind : int
+        0, the voltage drive (``u_v = u``); 1, the thrust-linearised drive (``u`` asks for
+        a thrust: see the module's docstring).
+    expo : float
+        The thrust-linearised drive's exponent ``e`` in [0, 1] (1).
+    """
+
+    __slots__ = ("_down", "_expo", "_force", "_inverse", "_up", "kind")
+
+    def __init__(self, thruster: Thruster, kind: int = 1, expo: float = 0.0) -> None:
+        if kind not in DRIVES:
+            raise ValueError(f"drive {kind!r} is not one of {sorted(DRIVES)}")
+        self.kind = kind
+        self._expo = float(expo)
+        self._up, self._down = thruster.force(1.0, 0.0), -thruster.force(-1.0, 0.0)
+        self._force, self._inverse = thruster.force, thruster.control_for
+
+    def thrust_request(self, u: float) -> float:
+        """The static thrust ``u`` asks for (N, positive up): the thrust-linearised
+        drive's map; the voltage drive's would need the thruster (not used)."""
+        a, e = abs(u), self._expo
+        side = self._up if u > 0.0 else self._down
+        return math.copysign(side * ((1.0 - e) * a + e * a * a), u)
+
+    def __call__(self, u: float) -> float:
+        """The voltage command ``u_v`` (1, in [-1, 1]) for control ``u`` (1, in [-1, 1])."""
+        if self.kind == 0 or u == 0.0:
+            return u
+        return min(max(self._inverse(self.thrust_request(u), 0.0), -1.0), 1.0)
+
+    def inverse(self, u_v: float) -> float:
+        """The control ``u`` (1, unlimited) whose voltage command is ``u_v`` (1, may
+        exceed 1): the inverse of :meth:`__call__`."""
+        if self.kind == 0 or u_v == 0.0:
+            return u_v
+        F = self._force(u_v, 0.0)
+        if F == 0.0:  # inside the dead zone: the smallest request
+            return 0.0
+        e = self._expo
+        r = abs(F) / (self._up if F > 0.0 else self._down)  # (1 - e) a + e a^2 = r
+        a = r if e == 0.0 else ((e - 1.0) + math.sqrt((1.0 - e) ** 2 + 4.0 * e * r)) / (2.0 * e)
+        return math.copysign(a, F)

@@ -5,12 +5,13 @@ initialization ends (parameters are then known); outputs are valid from then on 
 before the first step. One ``doStep`` of any size integrates with RK4 sub-steps of at
 most ``dt_int`` with ``u`` held. ``u`` outside [-1, 1] is clamped and reported once in the
 log; a non-finite ``u`` is an error. A state that diverges (non-finite or absurd) fails
-the step with a message saying so; exceeding ``F_break`` sets ``tether_overload`` and
-fails the step. With ``tether_model = 1`` the tether is MoorDyn's lumped-mass line
-(:mod:`plant.tether_dynamic`): a setting it cannot run stably is refused when
-initialization ends, a line that goes unstable fails the step with a message saying so,
-and a Python without a working ``moordyn`` says so at instantiation (``tether_model = 0``
-needs nothing of it).
+the step with a message saying so; a tension beyond ``F_break`` anywhere along the
+tether sets ``tether_overload`` and fails the step, naming where. With
+``tether_model = 1`` the tether is MoorDyn's lumped-mass line (:mod:`plant.tether_dynamic`):
+a setting it cannot run stably is refused when initialization ends, a line that goes
+unstable fails the step with a message saying so, and a Python without a working
+``moordyn`` says so at instantiation (``tether_model = 0`` needs nothing of it;
+``tether_model = 2`` needs it once per parameter set, to measure its damping).
 
 The module's file name is unique to this FMU (see slave_regulator.py).
 """
@@ -21,7 +22,7 @@ import operator
 from pythonfmu import Fmi2Slave
 from pythonfmu.enums import Fmi2Status
 
-from paramspec import SlaveSpec
+from paramspec import SlaveSpec, fmu_state
 from paramspec import slave_support as support
 from paramspec.slave_support import (
     AccessTables,
@@ -44,7 +45,12 @@ SLAVE = SlaveSpec(RovParameters, SIGNALS, feedthrough={
                       name: ("u",) for name in ("F_p", "a", "n_p", "I_a", "P_el", "P_shaft")},
                   requires={"scipy": "only for a heavy tether, w_c > 0, whose shallow nodes "
                                      "are shot",
-                            "moordyn": "only for the dynamic tether, tether_model = 1"})
+                            "moordyn": "only for the dynamic tether, tether_model = 1, and "
+                                       "once per parameter set to measure the damping of "
+                                       "tether_model = 2"})
+
+
+fmu_state.allow(RovModel, RovParameters)
 
 
 @support.fast_access
@@ -65,9 +71,11 @@ class RovPlant(Fmi2Slave):
         self._initialized = False
         self._clamp_reported = False
         self._moordyn = moordyn_problem(full=False)
-        if self._moordyn is not None:
-            self.log(f"{self._moordyn}. {support.running_python()}; tether_model = 0 needs "
-                     "nothing of it", Fmi2Status.warning)
+        self._moordyn_warned = False
+        if self._moordyn is not None:  # the default tether needs nothing of it: a note
+            self.log(f"moordyn is not importable in this Python: the dynamic tether "
+                     f"(tether_model = 1) is unavailable here; {support.running_python()}",
+                     Fmi2Status.ok)
 
     #: The model's attributes behind the outputs, in their registration order.
     _model_outputs = operator.attrgetter(*(
@@ -82,6 +90,13 @@ class RovPlant(Fmi2Slave):
     def _fast_inputs_changed(self, values):
         if self._initialized:  # u finite and in [-1, 1]: the shim checked
             self._model.set_input(values[0])
+
+    def _state_refusal(self):
+        """Why this instance's state cannot be taken, or None."""
+        if self._model is not None and self._model._dyn is not None:
+            return ("with tether_model = 1 the dynamic tether's MoorDyn line cannot be saved "
+                    "in an FMU state: fmi2GetFMUstate is not supported with it")
+        return None
 
     def _output(self, name):
         if self._model is None:
@@ -137,9 +152,7 @@ class RovPlant(Fmi2Slave):
             log_error(self, self._failed)
             return False
         if model.overload:
-            p = model.params
-            self._failed = (f"tether overload at t = {model.t:.6g} s: |F_c| = {abs(model.F_c):.6g} N "
-                            f"exceeds F_break = {p.F_break:g} N (depth {-model.y:.4g} m)")
+            self._failed = model.overload_message()
             log_error(self, self._failed)
             return False
         return True
@@ -147,4 +160,9 @@ class RovPlant(Fmi2Slave):
     def _inputs_changed(self):
         if self._initialized:
             self._set_u(self.u)
+        elif (self._moordyn is not None and self.tether_model in (1, 2)
+              and not self._moordyn_warned):
+            self._moordyn_warned = True  # once: initialization fails for 1, may for 2
+            self.log(f"tether_model = {self.tether_model} set, but {self._moordyn}; "
+                     f"{support.running_python()}", Fmi2Status.warning)
 

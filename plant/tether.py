@@ -165,7 +165,8 @@ def solve_tether(
 
 
 class TetherTable:
-    """Cubic-spline table of ``F_c`` over depth, evaluated with floats only.
+    """Cubic-spline table of ``F_c`` over depth, evaluated with floats only (and of the
+    ROV's horizontal distance and of the tension at the stern, the tow point).
 
     The grid is uniform in ``q = d / d_s - ln(1 - d / d_taut)``: fine near the taut limit,
     where the force rises without bound, and about ``q_step d_s`` apart in depth where the
@@ -180,7 +181,8 @@ class TetherTable:
     """
 
     __slots__ = ("_coef", "_dq", "_ds", "_dt", "_f_hi", "_f_lo", "_n", "_q0", "_slope_hi",
-                 "_slope_lo", "_x_coef", "cfg", "d_max", "d_min", "depths", "forces", "offsets")
+                 "_slope_lo", "_t_coef", "_x_coef", "cfg", "d_max", "d_min", "depths",
+                 "forces", "offsets", "tensions")
 
     D_S = 3.0  # m, depth scale of the slack part of the grid
     SLACK = 1e-3  # 1, least tension along the line over that at the ROV, for a node
@@ -189,12 +191,17 @@ class TetherTable:
     TOWED_REACH = 0.95
 
     def __init__(self, cfg: TetherConfig, depths: list[float], forces: list[float],
-                 q0: float, dq: float, offsets: list[float] | None = None) -> None:
+                 q0: float, dq: float, offsets: list[float] | None = None,
+                 tensions: list[float] | None = None) -> None:
         self.cfg = cfg
         self.depths, self.forces = list(depths), list(forces)
         # Horizontal distance stern -> ROV at each node (m): x_c, or the towed balance's.
         self.offsets = list(offsets) if offsets is not None else [cfg.x_c] * len(depths)
         self._x_coef = not_a_knot_spline(self.offsets, dq)
+        # Tension at the stern at each node (N): the line's largest (see tension()).
+        self.tensions = (list(tensions) if tensions is not None
+                         else [abs(f) for f in self.forces])
+        self._t_coef = not_a_knot_spline(self.tensions, dq)
         self._dt = cfg.taut_depth
         self._ds = self.D_S
         self._q0, self._dq, self._n = q0, dq, len(depths)
@@ -206,6 +213,24 @@ class TetherTable:
         c3, c2, c1, _ = self._coef[-1]
         self._slope_lo = self._coef[0][2] * dqdd(self.d_min)
         self._slope_hi = ((3.0 * c3 * dq + 2.0 * c2) * dq + c1) * dqdd(self.d_max)
+
+    #: Most grid depths a table may have: each is a solve of milliseconds (1.3 s for the
+    #: 1,000 m towed line's 1,300), so a table is built in seconds, whatever L_c asks.
+    NODES_MAX = 1500
+
+    @classmethod
+    def node_count(cls, cfg: TetherConfig, *, d_min: float = 0.5, q_step: float = 0.25,
+                   F_max: float = 20000.0) -> float:
+        """Depths on :meth:`build`'s grid for ``cfg`` (closed form: no grid is made)."""
+        dt, u_end = cfg.taut_depth, 11.0
+        if not dt > d_min:
+            return 1.0
+        if cfg.towed:
+            reach = min(math.sin(math.atan(F_max / cfg.drag_x)), cls.TOWED_REACH)
+            u_end = min(u_end, -math.log1p(-reach))
+        q_end = -dt * math.expm1(-u_end) / cls.D_S + u_end
+        q_min = d_min / cls.D_S - math.log1p(-d_min / dt)
+        return max(q_end - q_min, 0.0) / q_step + 2.0
 
     @classmethod
     def build(cls, cfg: TetherConfig, *, d_min: float = 0.5, q_step: float = 0.25,
@@ -289,7 +314,8 @@ class TetherTable:
         depths = [sols[i].depth for i in keep]
         forces = [sols[i].F_c for i in keep]
         offsets = [sols[i].x_rov if cfg.towed else cfg.x_c for i in keep]
-        return cls(cfg, depths, forces, qs[0], q_step, offsets)
+        tensions = [sols[i].tension_stern for i in keep]
+        return cls(cfg, depths, forces, qs[0], q_step, offsets, tensions)
 
     @property
     def q0(self) -> float:
@@ -301,16 +327,28 @@ class TetherTable:
         """Grid spacing (1)."""
         return self._dq
 
-    def offset(self, depth: float) -> float:
-        """Horizontal distance stern -> ROV (m) at ``depth`` (m): ``x_c`` when the ROV is
-        held there, the towed balance's otherwise (constant beyond the nodes)."""
+    def _clamped(self, coef: list, depth: float) -> float:
+        """A node spline's value at ``depth`` (m), constant beyond the nodes."""
         depth = min(max(depth, self.d_min), self.d_max)
         q = depth / self._ds - math.log1p(-depth / self._dt)
         x = (q - self._q0) / self._dq
         i = min(max(int(x), 0), self._n - 2)
-        c3, c2, c1, c0 = self._x_coef[i]
+        c3, c2, c1, c0 = coef[i]
         t = (x - i) * self._dq
         return ((c3 * t + c2) * t + c1) * t + c0
+
+    def offset(self, depth: float) -> float:
+        """Horizontal distance stern -> ROV (m) at ``depth`` (m): ``x_c`` when the ROV is
+        held there, the towed balance's otherwise (constant beyond the nodes)."""
+        return self._clamped(self._x_coef, depth)
+
+    def tension(self, depth: float) -> float:
+        """The largest tension along the line (N) with the ROV at ``depth`` (m): the
+        tension at the stern, the tow point. Along the arc from the stern ``dT/ds =
+        -(f_t - w_c sin theta)``, and on a line that runs down and aft both terms are
+        negative (``theta < 0``, the flow's tangential drag aft), so the tension falls
+        from the stern to the ROV. Beyond the nodes, at least the force on the ROV."""
+        return max(self._clamped(self._t_coef, depth), abs(self.force(depth)))
 
     def force(self, depth: float) -> float:
         """Vertical tether force on the ROV (N, positive up) at ``depth`` (m, positive down)."""
@@ -345,7 +383,14 @@ def _continue_to(family: _ShapeFamily, depth: float, q: float,
         f = (q - q2) / (q2 - q1)
         return tuple(b + f * (b - a) for a, b in zip(p1, p2, strict=True))
 
-    sol, p = family.solve(depth, predict(q, depth))
+    try:
+        sol, p = family.solve(depth, predict(q, depth))
+    except TetherSolveError:
+        if path:
+            raise
+        # The straight-line guess misses on a long towed line (from about 130 m its own
+        # weight and drag, not the ROV's, set the tension): seed from one shooting solve.
+        sol, p = family.solve(depth, family.p_of(solve_tether(family.cfg, depth)))
     path.append((q, depth, p))
     return sol
 
@@ -501,6 +546,12 @@ class _ShapeFamily:
                         1.0 / max(abs(step[0]), 1e-300))
             p = (ln_lam + scale * step[0], th0 + scale * step[1], thL + scale * step[2])
         return p, miss, values
+
+    def p_of(self, sol: TetherSolution) -> tuple[float, float, float]:
+        """The family's ``p = (ln lam, theta_0, theta_L)`` of a solution found otherwise."""
+        theta_L = math.atan2(-sol.F_c, -sol.F_x)
+        return (math.log(sol.tension_stern) - self.values(sol.theta_stern)[0],
+                sol.theta_stern, theta_L)
 
     def first_guess(self, depth: float) -> tuple[float, float, float]:
         """A nearly taut tether's ``p`` at ``depth`` from the shallow-sag cable: under a

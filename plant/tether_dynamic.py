@@ -36,7 +36,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from paramspec import ParameterError, RovError
-from plant.tether_cache import write_atomically
+from plant.tether_cache import read_entry, read_regular, write_atomically, write_entry
 
 __all__ = [
     "DynamicTether",
@@ -62,8 +62,12 @@ SETTLE_STEP = 0.01  # s, communication step while settling
 #: chord of at most this share of the length, and moves out over :data:`SETTLE_RAMP` s.
 SLACK_START = 0.92
 SETTLE_RAMP = 10.0
+#: Most segment-steps the settling may cost at its longest (segments x SETTLE_MAX /
+#: tether_dt): about 26 min at the 390 ns a segment-step measured here. A settling
+#: usually ends after 25 s of line time, a twelfth of that. The defaults need 6e7.
+SETTLE_WORK_MAX = 4e9
 #: Force (N) beyond which the line is taken as numerically unstable (a real line breaks
-#: long before: the plant's F_break, 2 kN by default, is checked first).
+#: long before: the plant's F_break, 20 kN by default, is checked first).
 FORCE_LIMIT = 1e7
 
 
@@ -136,6 +140,14 @@ def check(cfg: DynamicTetherConfig, distance: float = 0.0) -> None:
             f"one segment (L_c / tether_segments = {cfg.L_c / cfg.segments:.4g} m at "
             f"sqrt(tether_EA / mass per metre) = "
             f"{math.sqrt(cfg.EA / cfg.mass_per_length):.4g} m/s)", "s")
+    work = cfg.segments * SETTLE_MAX / cfg.dt
+    if work > SETTLE_WORK_MAX:
+        least = cfg.segments * SETTLE_MAX / SETTLE_WORK_MAX
+        raise ParameterError(
+            "tether_dt", cfg.dt,
+            f"[{least:.4g}, {limit:.4g}] with {cfg.segments} segments: the line's settling "
+            f"may take {SETTLE_MAX:g} s of line time, {work:.3g} segment-steps at this step, "
+            f"at most {SETTLE_WORK_MAX:.3g} (minutes)", "s")
     if not distance < cfg.L_c:
         raise ParameterError("L_c", cfg.L_c,
                              f"({distance:.4g}, inf): longer than the distance from the stern "
@@ -217,6 +229,8 @@ class DynamicTether:
         Vertical force on the ROV (N, positive up) at :attr:`t`.
     F_x : float
         Horizontal force on the ROV (N, positive aft).
+    T_max : float
+        The largest segment tension along the line (N): MoorDyn's, at :attr:`t`.
     t : float
         Time of the run (s) the line has reached.
     x_rov, u_rov : float
@@ -240,9 +254,10 @@ class DynamicTether:
         problem = moordyn_problem()
         if problem is not None:
             raise DynamicTetherError(problem)
+        import cmoordyn
         import moordyn
 
-        self._md = moordyn
+        self._md, self._cmd = moordyn, cmoordyn
         self.cfg, self._towed = cfg, towed
         check(cfg, math.hypot(x0, depth0))
         chord = min(math.hypot(x0, depth0), SLACK_START * cfg.L_c)
@@ -254,6 +269,7 @@ class DynamicTether:
         self._U = U0
         self._md_t = 0.0  # s, MoorDyn's own clock
         self.t = 0.0
+        self.T_max, self._max_node = 0.0, None
         # MoorDyn reads its input when it is created and opens its (empty: outputs off)
         # output file when it is initialized: the folder goes right after, so that
         # nothing is left behind whatever later ends the process.
@@ -264,15 +280,24 @@ class DynamicTether:
                 self._sys = moordyn.Create(str(path))
             if self._sys is None:
                 raise DynamicTetherError("MoorDyn could not read its input file")
-            moordyn.SetVerbosity(self._sys, moordyn.LEVEL_ERR)
-            if moordyn.Init_NoIC(self._sys, *self._ends(depth0, 0.0)) != 0:
-                raise DynamicTetherError("MoorDyn's initialization failed")
+            try:
+                moordyn.SetVerbosity(self._sys, moordyn.LEVEL_ERR)
+                self._line = cmoordyn.get_line(self._sys, 1)
+                if moordyn.Init_NoIC(self._sys, *self._ends(depth0, 0.0)) != 0:
+                    raise DynamicTetherError("MoorDyn's initialization failed")
+            except BaseException:
+                self.close()
+                raise
         key = self._key(x0, depth0, U0, towed)
-        if not self._load(cache, key):
-            self.settle_time = self._settle(depth0)
-            self._store(cache, key)
-        else:
-            self.settle_time = 0.0
+        try:
+            if not self._load(cache, key):
+                self.settle_time = self._settle(depth0)
+                self._store(cache, key)
+            else:
+                self.settle_time = 0.0
+        except BaseException:  # a stop signal too: MoorDyn's system goes now, not at exit
+            self.close()
+            raise
         self._free = towed is not None
 
     def _key(self, x0: float, depth0: float, U0: float, towed) -> str:
@@ -300,6 +325,8 @@ class DynamicTether:
         self._md_t += H
         self._X += self._U * H
         self.F_x, self.F_c = f[3], f[5]
+        self.T_max = self._cmd.line_get_max_tension(self._line)
+        self._max_node = None  # MoorDyn's own tensions are current again
         if self._free:  # semi-implicit Euler: stable for the line's stiffness at <= 10 ms
             c_x, m_x = self._towed
             w = self._U - self.u_rov
@@ -335,27 +362,62 @@ class DynamicTether:
     def _load(self, cache: Path | None, key: str) -> bool:
         if cache is None:
             return False
-        entry = cache / f"{key}.state"
-        meta = cache / f"{key}.json"
+        # MoorDyn parses the state file itself: it gets only bytes whose SHA-256 the
+        # checked record holds, from a private copy (not a path someone else controls).
+        record = read_entry(cache / f"{key}.json")
+        data = read_regular(cache / f"{key}.state")
         try:
-            record = json.loads(meta.read_text())
-            self._md.LoadState(self._sys, str(entry))
-        except (OSError, ValueError, RuntimeError, KeyError):
+            if (record is None or data is None
+                    or record["state_sha256"] != hashlib.sha256(data).hexdigest()):
+                return False
+            values = [float(record[k]) for k in ("t", "X", "x_rov", "u_rov", "F_c", "F_x",
+                                                 "T_max")]
+            node = int(record["max_node"])
+            if not all(map(math.isfinite, values)) or not 0 <= node <= self.cfg.segments:
+                return False
+            with tempfile.TemporaryDirectory(prefix="rov-moordyn-") as folder:
+                private = Path(folder) / "settled.state"
+                private.write_bytes(data)
+                self._md.LoadState(self._sys, str(private))
+        except (OSError, ValueError, RuntimeError, KeyError, TypeError):
             return False
-        self._md_t, self._X = float(record["t"]), float(record["X"])
-        self.x_rov, self.u_rov = float(record["x_rov"]), float(record["u_rov"])
-        self.F_c, self.F_x = float(record["F_c"]), float(record["F_x"])
+        self._md_t, self._X, self.x_rov, self.u_rov, self.F_c, self.F_x, T_max = values
+        # A loaded state brings the nodes back, not MoorDyn's tensions (those come with
+        # the next step): the settled line's, kept beside it, stand in until then.
+        self.T_max, self._max_node = T_max, node
         return True
 
     def _store(self, cache: Path | None, key: str) -> None:
         if cache is None:
             return
-        record = json.dumps({"t": self._md_t, "X": self._X, "F_c": self.F_c, "F_x": self.F_x,
-                             "x_rov": self.x_rov, "u_rov": self.u_rov})
         with contextlib.suppress(OSError, RuntimeError):
-            write_atomically(cache / f"{key}.state",
-                             lambda tmp: self._md.SaveState(self._sys, tmp))
-            write_atomically(cache / f"{key}.json", lambda tmp: Path(tmp).write_text(record))
+            with tempfile.TemporaryDirectory(prefix="rov-moordyn-") as folder:
+                private = Path(folder) / "settled.state"
+                self._md.SaveState(self._sys, str(private))
+                data = private.read_bytes()
+            write_atomically(cache / f"{key}.state", lambda tmp: Path(tmp).write_bytes(data))
+            write_entry(cache / f"{key}.json", {
+                "t": self._md_t, "X": self._X, "F_c": self.F_c, "F_x": self.F_x,
+                "x_rov": self.x_rov, "u_rov": self.u_rov, "T_max": self.T_max,
+                "max_node": self._node_of_max(),
+                "state_sha256": hashlib.sha256(data).hexdigest()})
+
+    def _node_of_max(self) -> int:
+        """The node (0 at the stern) of the largest tension."""
+        if self._max_node is not None:
+            return self._max_node
+        n = self.cfg.segments
+        tensions = [math.hypot(*self._cmd.line_get_node_ten(self._line, i)) for i in range(n + 1)]
+        return max(range(n + 1), key=tensions.__getitem__)
+
+    def where_max(self) -> str:
+        """Where along the line the largest tension is, in words."""
+        n, i = self.cfg.segments, self._node_of_max()
+        if i == 0:
+            return "at the stern (the tow point)"
+        if i == n:
+            return "at the ROV"
+        return f"at node {i} of {n} from the stern ({i * self.cfg.L_c / n:.3g} m along the line)"
 
     def set_flow(self, U: float) -> None:
         """The flow speed past the system from now on (m/s)."""
@@ -375,7 +437,8 @@ class DynamicTether:
         return self.F_c
 
     def close(self) -> None:
-        """Free MoorDyn's system."""
+        """Free MoorDyn's system (the line's handle first: it points into it)."""
+        self._line = None
         if getattr(self, "_sys", None) is not None:
             self._md.Close(self._sys)
             self._sys = None

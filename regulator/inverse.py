@@ -9,6 +9,9 @@ produces it, at the measured depth ``y`` and the measured speed ``y'``::
 
     F_p(y', u) = (m y_d'' - F_h(y') - F_c(y) - F_b) / eta_T,    u = clamp(F_p^-1, u_min, u_max)
 
+through the driver (``F_p^-1`` inverts the thruster for the voltage command, then the
+drive's map for ``u``).
+
 It needs what the LFM law does without: ``y'`` and the model. Its model is the nominal
 plant (:class:`plant.rov.RovParameters` defaults) unless its parameters say otherwise;
 with an exact model and no saturation the loop follows the reference model exactly,
@@ -18,10 +21,10 @@ thruster is inverted in closed form (:meth:`plant.propulsion.Thruster.control_fo
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 from paramspec import check_limits, param, validate
-from plant.propulsion import Thruster
 from plant.rov import RovParameters, tether_table
 
 __all__ = ["InverseDynamics", "InverseParameters"]
@@ -42,6 +45,11 @@ class InverseParameters:
     F_b: float = param(0.0, "N", "model: net buoyancy beyond the ballast, positive up")
     towed: bool = param(True, "1", "model: the ROV towed and ballasted at 10 m (false: held "
                         "at x_c, no ballast)")
+    drive: int = param(1, "1", "model: the motor driver, 0 = voltage, 1 = thrust-linearised",
+                       choices=(0, 1))
+    thrust_expo: float = param(0.0, "1", "model: exponent of the thrust-linearised drive",
+                               ge=0.0, le=1.0)
+    trim_thrust: float = param(40.0, "N", "model: the thrust the towed ROV hovers on at 10 m")
 
     def validate(self) -> None:
         """Raise :class:`paramspec.ParameterError` naming the first invalid parameter."""
@@ -52,7 +60,8 @@ class InverseParameters:
     def model(self) -> RovParameters:
         """The plant parameters the controller believes in."""
         return RovParameters(m=self.m, eta_T=self.eta_T, L_c=self.L_c, v_wg=self.v_wg,
-                             F_b=self.F_b, towed=self.towed)
+                             F_b=self.F_b, towed=self.towed, drive=self.drive,
+                             thrust_expo=self.thrust_expo, trim_thrust=self.trim_thrust)
 
 
 class InverseDynamics:
@@ -73,14 +82,15 @@ class InverseDynamics:
     #: Arguments of :meth:`evaluate`, in order (m, and m/s, m/s^2 for the rates).
     INPUTS = ("y_g", "y", "v", "y_g_dot", "y_g_ddot")
 
-    __slots__ = ("_F_b", "_c_h", "_eta", "_hi", "_inverse", "_lo", "_m", "_tether", "_tr1",
-                 "_tr2", "a_d", "e", "params", "saturated", "u", "u_hat")
+    __slots__ = ("_F_b", "_c_h", "_drive", "_eta", "_hi", "_inverse", "_lo", "_m", "_tether",
+                 "_tr1", "_tr2", "a_d", "e", "params", "saturated", "u", "u_hat")
 
     def __init__(self, params: InverseParameters | None = None) -> None:
         self.params = p = params if params is not None else InverseParameters()
         p.validate()
         model = p.model()
-        self._inverse = Thruster(model.propulsion(), rho=model.rho).control_for
+        thruster, drive = model.thruster()
+        self._inverse, self._drive = thruster.control_for, drive.inverse
         self._tether = tether_table(model.tether(model.U_before)).force
         self._c_h = 0.5 * model.rho * model.k_h * model.S
         self._m, self._eta = model.m, model.eta_T
@@ -103,8 +113,10 @@ class InverseDynamics:
         # Above the surface (a failed run) the tether table has no meaning: no force.
         F_c = self._tether(depth) if depth > 0.0 else 0.0
         F = (self._m * a_d + self._c_h * abs(v) * v - F_c - self._F_b) / self._eta
-        u_hat = self._inverse(F, v)
-        u = min(max(u_hat, self._lo), self._hi)
+        # An overflowed force (inputs near 1e200) has no control: NaN, which the FMU
+        # refuses, rather than the 0 the thruster's inverse would make of it.
+        u_hat = self._drive(self._inverse(F, v)) if math.isfinite(F) else math.nan
+        u = min(max(u_hat, self._lo), self._hi) if u_hat == u_hat else math.nan
         self.e, self.a_d, self.u_hat, self.u = e, a_d, u_hat, u
         self.saturated = u != u_hat
         return u

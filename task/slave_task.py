@@ -9,7 +9,7 @@ import math
 
 from pythonfmu import Fmi2Slave
 
-from paramspec import ParameterError, SlaveSpec
+from paramspec import ParameterError, SlaveSpec, fmu_state
 from paramspec import slave_support as support
 from paramspec.slave_support import AccessTables, log_error, register_signals
 from task.signals import SIGNALS, TASK_KINDS
@@ -17,6 +17,7 @@ from task.signals import Task as TaskSignal
 
 #: What the FMU declares; read by the adapter and by the build.
 SLAVE = SlaveSpec(None, SIGNALS)
+fmu_state.allow(TaskSignal)
 
 
 @support.fast_access

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import os
+import threading
+import time
 from pathlib import Path
 
 import pytest
@@ -10,26 +12,25 @@ import pytest
 from cosim.fmi.build import SSP_NAME, build_all
 
 #: The longest tests (s, setup and call, from ``pytest --durations`` on the project's
-#: 2-core machine, 2026-12-16), started first: xdist's workers then share the rest of
-#: the suite instead of one of them running the hour-long run alone at the end (14 min
-#: of wall time for 21 min of CPU when it came last). A stale value only costs balance.
+#: 2-core machine, 2026-12-17), started first: xdist's workers then share the rest of the
+#: suite instead of one of them running a long test alone at the end. A parametrized
+#: test's value is each case's. A stale value only costs balance.
 _LONGEST_S = {
-    "test_long_runs.py::test_an_hour_at_1_ms_with_bounded_memory": 335,
-    "test_docs_numbers.py::test_the_compare_tables_are_what_a_fresh_comparison_gives": 127,
-    "test_campaign.py::test_a_worker_that_dies_mid_campaign_does_not_end_it": 71,
-    "test_metrics.py::test_blocks_cut_anywhere_give_the_same_metrics": 70,
-    "test_compare.py::test_compare_writes_table_figures_and_docs_section": 39,
-    "test_third_party.py::test_libcosimpy_runs_the_ssp": 39,
-    "test_metrics.py::test_the_master_measures_what_the_offline_reference_measures": 37,
-    "test_long_runs.py::test_200_runs_in_one_process_without_memory_growth": 35,
-    "test_overshoot.py::test_exit_prediction_removes_the_overshoot": 33,
-    "test_campaign.py::test_a_killed_campaign_resumes_to_the_uninterrupted_results": 32,
-    "test_docs_numbers.py::test_the_readme_table_is_what_the_runs_give": 29,
-    "test_closed_loop.py::test_fmus_equal_the_plain_models": 28,
-    "test_campaign.py::test_the_same_campaign_on_a_real_cluster_gives_the_same_rows": 25,
+    "test_long_runs.py::test_a_run_ten_times_longer_takes_no_more_memory": 36,
+    "test_docs_numbers.py::test_the_compare_tables_are_what_a_fresh_comparison_gives": 25,
     "test_campaign.py::test_an_unreachable_scheduler_is_exit_2_after_the_connect_timeout": 25,
-    "test_campaign.py::test_a_small_campaign_has_a_row_per_run_with_the_sampled_values": 21,
-    "test_readme.py::test_snippet_runs": 20,
+    "test_campaign.py::test_a_worker_that_dies_mid_campaign_does_not_end_it": 21,
+    "test_long_runs.py::test_200_runs_in_one_process_without_memory_growth": 18,
+    "test_third_party.py::test_libcosimpy_runs_the_ssp": 20,
+    "test_compare.py::test_compare_writes_table_figures_and_docs_section": 16,
+    "test_campaign.py::test_a_killed_campaign_resumes_to_the_uninterrupted_results": 26,
+    "test_campaign.py::test_the_same_campaign_on_a_real_cluster_gives_the_same_rows": 21,
+    "test_tether_dynamic.py::test_the_force_depends_on_the_vertical_speed": 13,
+    "test_closed_loop.py::test_fmus_equal_the_plain_models": 15,
+    "test_metrics.py::test_blocks_cut_anywhere_give_the_same_metrics": 15,
+    "test_tether_dynamic.py::test_segment_convergence": 10,
+    "test_third_party.py::test_ecospy_runs_the_ssp": 13,
+    "test_readme.py::test_snippet_runs": 10,
 }
 
 
@@ -40,6 +41,61 @@ def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
         return _LONGEST_S.get(f"{item.path.name}::{name}", 0.0)
 
     items.sort(key=expected_s, reverse=True)
+
+
+#: Seconds without a finished test after which the suite says what is still running.
+HEARTBEAT_S = 30.0
+
+
+class _Heartbeat:
+    """A line on the terminal when no test has finished for :data:`HEARTBEAT_S`: how many
+    are done, for how long, and which are running (the dots of ``-q`` stop while the
+    longest tests run on both workers)."""
+
+    def __init__(self, config: pytest.Config) -> None:
+        self.reporter = config.pluginmanager.get_plugin("terminalreporter")
+        self.started = self.last = time.monotonic()
+        self.running: dict[str, float] = {}
+        self.done = 0
+        self.lock = threading.Lock()
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self._beat, name="heartbeat", daemon=True)
+        self.thread.start()
+
+    def pytest_runtest_logstart(self, nodeid: str) -> None:
+        with self.lock:
+            self.running[nodeid] = time.monotonic()
+
+    def pytest_runtest_logfinish(self, nodeid: str) -> None:
+        with self.lock:
+            self.running.pop(nodeid, None)
+            self.done += 1
+            self.last = time.monotonic()
+
+    def pytest_unconfigure(self) -> None:
+        self.stop.set()
+
+    def _beat(self) -> None:
+        while not self.stop.wait(5.0):
+            now = time.monotonic()
+            with self.lock:
+                if now - self.last < HEARTBEAT_S or not self.running:
+                    continue
+                self.last = now
+                running = ", ".join(f"{n.rpartition('/')[2]} ({now - t:.0f} s)"
+                                    for n, t in sorted(self.running.items(), key=lambda x: x[1]))
+                line = (f"[{now - self.started:.0f} s: {self.done} tests done; running "
+                        f"{running}]")
+            if self.reporter is not None:
+                self.reporter.write_line(line)
+
+
+@pytest.hookimpl(trylast=True)  # after the terminal reporter is there
+def pytest_configure(config: pytest.Config) -> None:
+    """The heartbeat, in the process that reports (not in xdist's workers)."""
+    if not hasattr(config, "workerinput") and config.pluginmanager.get_plugin(
+            "terminalreporter") is not None:
+        config.pluginmanager.register(_Heartbeat(config), "heartbeat")
 
 
 @pytest.fixture(scope="session", autouse=True)

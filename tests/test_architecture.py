@@ -65,18 +65,21 @@ ROOT = Path(__file__).resolve().parent.parent
 
 #: Folder -> top-level modules it must never import. The models and their FMU adapters
 #: (bundled into the FMUs) know nothing of the master; the run path does not reach into
-#: the studies; the FMI side is never the caller of the run path or the studies.
+#: the studies; the FMI side is never the caller of the run path or the studies; nothing
+#: but the CLI calls the subcommands.
+_TOP_LAYER = ("cosim.cli", "cosim.commands")
 FORBIDDEN = {
     "regulator": ("cosim",), "plant": ("cosim",), "task": ("cosim",), "paramspec": ("cosim",),
-    "cosim": ("cosim.study", "cosim.campaign"),
-    "cosim/fmi": ("cosim.study", "cosim.campaign", "cosim.master", "cosim.cli",
-                  "cosim.plainloop"),
-    "cosim/master": ("cosim.study", "cosim.campaign", "cosim.cli"),
-    "cosim/study": ("cosim.cli", "cosim.campaign"),
-    "cosim/campaign": ("cosim.cli",),
+    "cosim": ("cosim.study", "cosim.campaign", "cosim.commands"),
+    "cosim/fmi": ("cosim.study", "cosim.campaign", "cosim.master", "cosim.plainloop",
+                  *_TOP_LAYER),
+    "cosim/master": ("cosim.study", "cosim.campaign", *_TOP_LAYER),
+    "cosim/study": ("cosim.campaign", *_TOP_LAYER),
+    "cosim/campaign": _TOP_LAYER,
 }
-#: The CLI is the top layer: it may import everything.
+#: The CLI and its subcommands are the top layer: they may import everything.
 TOP = {"cosim/cli.py", "cosim/__main__.py"}
+PACKAGES = ("regulator", "plant", "task", "paramspec", "cosim")
 
 
 def _imports(path: Path) -> set[str]:
@@ -102,3 +105,89 @@ def test_layers_import_only_downwards(folder):
             if any(name == f or name.startswith(f + ".") for f in FORBIDDEN[folder]):
                 bad.append(f"{rel} imports {name}")
     assert not bad
+
+
+def _module_name(path: Path) -> str:
+    parts = list(path.relative_to(ROOT).with_suffix("").parts)
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def _import_graph() -> dict[str, set[str]]:
+    """Project module -> the project modules it imports, at any depth of its code
+    (imports inside functions too: a lazy import still closes a circle)."""
+    import ast
+
+    paths = [p for pkg in PACKAGES for p in sorted((ROOT / pkg).rglob("*.py"))]
+    modules = {_module_name(p) for p in paths}
+    graph: dict[str, set[str]] = {}
+    for path in paths:
+        edges = graph.setdefault(_module_name(path), set())
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Import):
+                names = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom) and node.module and not node.level:
+                # "from pkg import sub" imports the module pkg.sub where there is one.
+                names = [f"{node.module}.{a.name}" if f"{node.module}.{a.name}" in modules
+                         else node.module for a in node.names]
+            else:
+                continue
+            for name in names:
+                while name and name not in modules:  # a.b.func -> a.b
+                    name = name.rpartition(".")[0]
+                if name:
+                    edges.add(name)
+    return graph
+
+
+def _circles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """The strongly connected components of more than one module, or with a self-import
+    (Tarjan's algorithm)."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on_stack: set[str] = set()
+    found: list[list[str]] = []
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on_stack.add(v)
+        for w in sorted(graph.get(v, ())):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on_stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            component = []
+            while True:
+                w = stack.pop()
+                on_stack.discard(w)
+                component.append(w)
+                if w == v:
+                    break
+            if len(component) > 1 or v in graph.get(v, ()):
+                found.append(sorted(component))
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return found
+
+
+def test_no_module_imports_itself_through_others():
+    assert _circles(_import_graph()) == []
+
+
+def test_the_circle_check_finds_a_circle():
+    """The check itself: a planted circle of three, and a self-import, are found."""
+    graph = {"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"d"}, "e": {"a"}}
+    assert sorted(_circles(graph)) == [["a", "b", "c"], ["d"]]
+
+
+def test_the_import_graph_sees_lazy_imports():
+    """cosim.cli imports the subcommands at the top; cosim.commands.run imports
+    cosim.master only inside its handler: both are edges."""
+    graph = _import_graph()
+    assert "cosim.commands" in graph["cosim.cli"]
+    assert "cosim.master" in graph["cosim.commands.run"]

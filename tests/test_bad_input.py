@@ -17,6 +17,7 @@ from cli_lines import PROGRESS
 from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Slave
+from patience import hang_guard
 
 from cosim.config import RunConfig
 from cosim.fmi.build import FMU_NAMES
@@ -186,6 +187,44 @@ def test_after_terminate_only_reading_reset_and_free_remain(fmu_dir, logged, fmu
     s.doStep(0.0, 0.001)
 
 
+_INSTANTIATED = "instantiated (fmi2EnterInitializationMode comes first)"
+_INITIALIZING = "in initialization mode (fmi2ExitInitializationMode ends it)"
+_STEPPING = "initialized (stepping)"
+
+
+@pytest.mark.parametrize("fmu", FMUS)
+def test_the_fmi_state_machine_is_followed(fmu_dir, logged, fmu):
+    """Each call out of its state is fmi2Error naming the state the instance is in, and
+    changes nothing: pythonfmu's binary answered fmi2OK (and a late setupExperiment
+    moved the clock)."""
+    f = logged(fmu_dir / f"{fmu}.fmu")
+    s = f.slave
+
+    def refused(name, call, state):
+        del f.messages[:]
+        with pytest.raises(FMICallException, match="status 3"):
+            call()
+        assert f.messages == [f"{name} refused: the instance is {state}"], f.messages
+
+    refused("fmi2ExitInitializationMode", s.exitInitializationMode, _INSTANTIATED)
+    refused("fmi2Terminate", s.terminate, _INSTANTIATED)
+    refused("fmi2DoStep", lambda: s.doStep(0.0, 0.001), _INSTANTIATED)
+    s.setupExperiment(startTime=0.0)
+    s.enterInitializationMode()
+    refused("fmi2EnterInitializationMode", s.enterInitializationMode, _INITIALIZING)
+    refused("fmi2SetupExperiment", lambda: s.setupExperiment(startTime=5.0), _INITIALIZING)
+    refused("fmi2Terminate", s.terminate, _INITIALIZING)
+    s.exitInitializationMode()
+    refused("fmi2ExitInitializationMode", s.exitInitializationMode, _STEPPING)
+    refused("fmi2EnterInitializationMode", s.enterInitializationMode, _STEPPING)
+    refused("fmi2SetupExperiment", lambda: s.setupExperiment(startTime=5.0), _STEPPING)
+    s.doStep(0.0, 0.001)  # the clock did not move: the experiment still starts at 0 s
+    s.terminate()
+    s.reset()  # back to instantiated: the sequence runs again
+    _init_with(f)
+    s.doStep(0.0, 0.001)
+
+
 @pytest.mark.parametrize("fmu", ["Regulator", "RovPlant"])
 def test_a_step_starts_where_the_last_one_ended(fmu_dir, logged, fmu):
     """A communication point that is not finite, goes back, or skips ahead (beyond a
@@ -229,7 +268,7 @@ dll.fmi2FreeInstance(c)
 print("freed twice")
 """
     out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
-                         timeout=120, cwd=tmp_path)
+                         timeout=hang_guard(6), cwd=tmp_path)
     assert out.returncode == 0, (out.returncode, out.stderr)
     assert out.stdout.split("\n")[:2] == ["after free: 3 3 3", "freed twice"]
 
@@ -336,21 +375,22 @@ def test_cli_bad_input(tmp_path, regulator_fmu, plant_fmu, monkeypatch):
 def test_cli_failure_part_way_keeps_the_csv(tmp_path, regulator_fmu, plant_fmu):
     out = _cli("run", "--scenario", "step", "--duration", "60", "--no-plot", "--out",
                str(tmp_path), "--regulator", str(regulator_fmu), "--plant", str(plant_fmu),
-               "--set", "plant.F_break=300")
+               "--set", "plant.F_break=1962", "--output-interval", "0.001")
     assert out.returncode == 1 and "Traceback" not in out.stderr
     assert "stopped at t = " in out.stderr and "tether overload" in out.stderr
     rows = np.loadtxt(tmp_path / "Regulator" / "step.csv", delimiter=",", skiprows=1)
     t_stop = float(out.stderr.split("stopped at t = ")[1].split()[0])
-    # 300 N is passed only below about 11.1 m (the towed line's 258 N at 10 m, 351 N at
-    # 12.5 m), and the task first goes below 10 m at t = 25 s (its first descending
-    # step); 60 s is the run's end.
+    # The tension at the stern passes 1962 N only below about 11.2 m (the towed line's
+    # 1960.3 N at 10 m, 1964.9 N at 12.5 m), and the task first goes below 10 m at
+    # t = 25 s (its first descending step); 60 s is the run's end.
     assert rows[-1, 0] == pytest.approx(t_stop) and 25.0 < t_stop < 60.0
 
 
 def test_two_runs_give_byte_identical_csv(tmp_path, regulator_fmu, plant_fmu):
     for d in ("a", "b"):
         out = _cli("run", "--scenario", "harmonic", "--duration", "5", "--no-plot", "--out",
-                   str(tmp_path / d), "--regulator", str(regulator_fmu), "--plant", str(plant_fmu))
+                   str(tmp_path / d), "--regulator", str(regulator_fmu), "--plant", str(plant_fmu),
+                   "--output-interval", "0.001")
         assert out.returncode == 0, out.stderr
     a = (tmp_path / "a" / "Regulator" / "harmonic.csv").read_bytes()
     # 5001 rows of 13 numbers: well over 100 kB unless the file is cut short.

@@ -18,16 +18,21 @@ from task.signals import Task
 
 
 def _hover(model: RovModel) -> float:
-    """The control holding ``model`` at rest where it is (its net pull down there)."""
+    """The control holding ``model`` at rest where it is (its net pull down there), by a
+    root search."""
     return brentq(lambda u: model.thruster_force(u, 0.0) + model.F_c + model.ballast,
-                  -1.0, -0.003)
+                  -1.0, 1.0)
 
 
 def test_pid_defaults_are_the_stated_rule_for_the_nominal_plant():
-    model = RovModel(RovParameters())  # at y0 = -10 m, trimmed there: hovers at u = 0
-    assert model.F_c + model.ballast == 0.0 and model.dydu(0.0, 0.0) == 0.0
+    """b is the mean control effectiveness over the full command at rest: with the
+    thrust-linearised drive that is also the mean of its two slopes at rest, 205 and
+    126 N per unit (the request is linear in u each way)."""
+    model = RovModel(RovParameters())  # at y0 = -10 m, trimmed there on 40 N of thrust
     b = (model.thruster_force(1.0) - model.thruster_force(-1.0)) / (2.0 * 100.0)
     assert b == pytest.approx(1.655, abs=1e-3)
+    slopes = (model.dydu(0.5, 0.0), model.dydu(-0.5, 0.0))
+    assert 0.5 * sum(slopes) == pytest.approx(b, rel=1e-6)
     rule = tune_pid(b, T_c=1.0, N=10.0)
     defaults = PidParameters()
     for name, value in rule.items():
@@ -68,9 +73,10 @@ def test_thruster_inverse_is_exact():
 
 def test_inverse_dynamics_holds_the_hover_and_follows_the_reference_model():
     ctrl = InverseDynamics()
-    assert ctrl.evaluate(-10.0, -10.0, 0.0) == 0.0  # trimmed there
-    model = RovModel(RovParameters(y0=-12.5))  # 93 N of net pull up
-    assert ctrl.evaluate(-12.5, -12.5, 0.0) == pytest.approx(_hover(model), abs=1e-9)
+    for depth in (10.0, 12.5):  # trimmed at 10 m on 40 N; 93 N more pull up at 12.5 m
+        model = RovModel(RovParameters(y0=-depth))
+        assert ctrl.evaluate(-depth, -depth, 0.0) == pytest.approx(_hover(model), abs=1e-9)
+    assert RovModel().thruster_force(ctrl.evaluate(-10.0, -10.0, 0.0)) == pytest.approx(40.0)
     # A small step that never saturates: with the exact model the loop is the reference
     # model, e(t) = e0 (1 + t/T_r) exp(-t/T_r), up to the 1 ms sample-and-hold.
     res = run_plain(RunConfig(task=Task(kind="step", y_g0=-10.0, A=0.3, f=0.01), duration=20.0),

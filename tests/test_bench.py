@@ -8,6 +8,7 @@ import subprocess
 import sys
 
 import pytest
+from patience import hang_guard
 
 from cosim.study.bench import DRIVERS
 
@@ -17,7 +18,7 @@ def test_quick_benchmark_reports_every_driver(tmp_path, fmu_dir):
     scratch.mkdir()
     out = subprocess.run([sys.executable, "-m", "cosim", "bench", "--steps", "2000", "--repeats",
                           "1", "--json", str(tmp_path / "bench.json"), "--fmu-dir", str(fmu_dir)],
-                         capture_output=True, text=True, timeout=600,
+                         capture_output=True, text=True, timeout=hang_guard(30),
                          env={**os.environ, "TMPDIR": str(scratch)})
     assert out.returncode == 0, out.stderr
     assert list(scratch.iterdir()) == []

@@ -6,6 +6,7 @@ import subprocess
 
 import numpy as np
 from c_hosts import ClosedLoop, environment, read_csv
+from patience import hang_guard
 
 from cosim.config import RunConfig
 from cosim.master import run_cosimulation
@@ -17,7 +18,7 @@ def test_closed_loop_in_a_c_host_matches_the_fmpy_master(host_binary, regulator_
     loop = ClosedLoop(regulator_fmu, plant_fmu, tmp_path)
     out = tmp_path / "c_host.csv"
     proc = subprocess.run([*environment(), str(host_binary), *loop.args(10.0, out)],
-                          capture_output=True, text=True, timeout=300)
+                          capture_output=True, text=True, timeout=hang_guard(15))
     assert proc.returncode == 0, proc.stderr
     c = read_csv(out)
     ours = run_cosimulation(regulator_fmu, plant_fmu,
@@ -41,7 +42,7 @@ def test_an_fmu_freed_unloaded_and_loaded_again_runs_again(host_binary, regulato
     proc = subprocess.run([*environment(ROV_LFM_CACHE_DIR="",
                                         COSIM_HOST_SET_plant=loop.set_plant(w_c=2.0)),
                            str(host_binary), *loop.args(2.0, out, runs=3)],
-                          capture_output=True, text=True, timeout=300)
+                          capture_output=True, text=True, timeout=hang_guard(15))
     assert proc.returncode == 0, proc.stderr
     first = out.read_bytes()
     assert len(first.splitlines()) == 2002

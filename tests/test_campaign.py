@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from cli_lines import PROGRESS
+from patience import hang_guard
 
 from cosim.campaign.sampling import design_points, samples
 from cosim.campaign.spec import CampaignSpec, parse_derive, parse_vary
@@ -36,9 +37,11 @@ METRIC_COLUMNS = ("overshoot_m", "settling_time_s", "rms_error_m", "max_abs_erro
                   "saturation_fraction", "segment_end_errors_m", "steps", "status")
 
 
-def _cli(*args, timeout=600, **kw):
+def _cli(*args, timeout=30.0, **kw):
+    """``python -m cosim campaign ARGS``; ``timeout`` is the wait's quiet cost (s), a
+    hang guard scales it."""
     return subprocess.run([sys.executable, "-m", "cosim", "campaign", *args],
-                          capture_output=True, text=True, timeout=timeout, **kw)
+                          capture_output=True, text=True, timeout=hang_guard(timeout), **kw)
 
 
 def _rows(db: Path) -> dict[str, dict]:
@@ -108,8 +111,8 @@ def test_samples_map_the_design_through_each_distribution():
     (["--vary", "plant.nope=uniform:0:1"], "plant has no parameter 'nope'; valid names:"),
     (["--vary", "regulator.k=uniform:0:1", "--controller", "pid"],
      "regulator has no parameter 'k'"),
-    (["--vary", "plant.eta_T=uniform:0.5:2.5"], "outside plant.eta_T's valid range [-inf, 2]"),
-    (["--vary", "plant.m_payload=uniform:-5:5"], "outside plant.m_payload's valid range [0, inf]"),
+    (["--vary", "plant.eta_T=uniform:0.5:2.5"], "outside plant.eta_T's valid range (0, 2]"),
+    (["--vary", "plant.m_payload=uniform:-5:5"], "outside plant.m_payload's valid range [0, inf)"),
     (["--vary", "plant.m_payload=uniform:9:1"], "empty or inverted"),
     (["--samples", "0"], "must be >= 1"),
     (["--derive", "plant.W_payload=2*plant.m_payload"], "plant.m_payload is not varied"),
@@ -145,19 +148,22 @@ def test_an_unreachable_scheduler_is_exit_2_after_the_connect_timeout(fmu_dir, t
     def timed(address: str, out: str) -> tuple[subprocess.CompletedProcess, float]:
         t0 = time.monotonic()
         res = _cli(*SMALL, "--scheduler", address, "--fmu-dir", str(fmu_dir),
-                   "--out", str(tmp_path / out), timeout=120)
+                   "--out", str(tmp_path / out), timeout=6)
         return res, time.monotonic() - t0
 
     # An address of an unknown scheme fails at the same point without waiting: its wall
     # time is the command's own start-up, measured here because a loaded machine
     # stretches it (2 s quiet, 14 s seen beside a mutation run).
     fast, startup_s = timed("bogus://x", "a")
-    assert fast.returncode == 2 and "unknown address scheme" in fast.stderr, fast.stderr
+    assert fast.returncode == 2 and "only tcp:// is supported" in fast.stderr, fast.stderr
     out, wall_s = timed("tcp://127.0.0.1:9", "b")  # nothing listens on port 9
-    assert out.returncode == 2 and "cannot connect within 20 s" in out.stderr, out.stderr
+    assert out.returncode == 2 and "no Dask scheduler answered within 20 s" in out.stderr, \
+        out.stderr
     # 20 s of retries (measured 20.0 s beyond the start-up, quiet), plus up to half a
     # start-up more: two start-ups on one loaded machine differ that much (a guard).
     assert wall_s - startup_s < 20.0 + 0.5 * startup_s + 2.0
+    # Checked before anything is written: no output folder, no results file, no lock.
+    assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
 
 
 # -- real campaigns --------------------------------------------------------------------------
@@ -264,7 +270,7 @@ def test_a_killed_campaign_resumes_to_the_uninterrupted_results(small_campaign, 
                              "--fmu-dir", str(fmu_dir), "--out", str(out)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     db = out / "results.sqlite"
-    deadline = time.monotonic() + 120
+    deadline = time.monotonic() + hang_guard(6)
     while time.monotonic() < deadline:  # until the first rows are in
         if db.exists():
             try:
@@ -275,7 +281,7 @@ def test_a_killed_campaign_resumes_to_the_uninterrupted_results(small_campaign, 
         time.sleep(0.2)
     workers = _children(proc.pid)
     proc.send_signal(signum)
-    proc.communicate(timeout=60)
+    proc.communicate(timeout=hang_guard(3))
     assert proc.returncode == (128 + signum if signum != signal.SIGKILL else -signum)
     time.sleep(2.0)
     assert not [w for w in workers if _alive(w)], "a worker outlived the campaign"
@@ -291,6 +297,40 @@ def test_a_killed_campaign_resumes_to_the_uninterrupted_results(small_campaign, 
         assert {c: r[c] for c in METRIC_COLUMNS} == {c: whole[run_id][c] for c in METRIC_COLUMNS}
 
 
+def test_a_resume_runs_exactly_the_missing_runs(small_campaign, fmu_dir, tmp_path):
+    """Counted: the runs a resume executes (each arriving row) are none on a complete
+    campaign, and exactly the deleted ones after three rows are removed; the rows that
+    stayed are not written again (their SQLite rowids unchanged)."""
+    import shutil
+
+    from cosim.campaign.run import prepare, run_campaign
+
+    out = tmp_path / "resumed"
+    shutil.copytree(small_campaign[0], out)
+    prepared = prepare(_small_spec(), fmu_dir)
+    ran, started = [], []
+
+    def resume():
+        ran.clear()
+        started.clear()
+        run_campaign(prepared, out, workers=1, on_row=lambda row: ran.append(row["run_id"]),
+                     on_start=lambda todo, skipped: started.append((todo, skipped)))
+
+    resume()
+    assert ran == [] and started == [(0, 12)]
+    db = out / "results.sqlite"
+    with sqlite3.connect(db) as c:
+        ids = [r[0] for r in c.execute("SELECT run_id FROM runs ORDER BY run_id")]
+        gone = ids[1:4]
+        c.executemany("DELETE FROM runs WHERE run_id = ?", [(i,) for i in gone])
+        kept = dict(c.execute("SELECT run_id, rowid FROM runs"))
+    resume()
+    assert sorted(ran) == sorted(gone) and started == [(3, 9)]
+    with sqlite3.connect(db) as c:
+        after = dict(c.execute("SELECT run_id, rowid FROM runs"))
+    assert {i: after[i] for i in kept} == kept and len(after) == 12
+
+
 def test_a_sample_the_fmu_refuses_is_a_failed_row_and_the_campaign_completes(fmu_dir, tmp_path):
     out = tmp_path / "refused"
     # L_c = 9 m is shorter than the 10 m trim depth of the towed ROV: the plant refuses
@@ -302,6 +342,8 @@ def test_a_sample_the_fmu_refuses_is_a_failed_row_and_the_campaign_completes(fmu
     assert [r["status"] for r in rows] == ["failed", "completed"]
     assert "trim_depth = 10.0 m is invalid: valid is [0, L_c = 9)" in rows[0]["error"]
     assert rows[0]["overshoot_m"] is None
+    # Its wall time is the refusal's own: under a second here, never a clock reading.
+    assert 0.0 <= rows[0]["wall_time_s"] < 60.0
     assert "| lfm | 2 | 1 |" in (out / "report.md").read_text()
 
 
@@ -341,7 +383,7 @@ def dask_cluster(tmp_path):
                                str(sched_file)], env=env, stdout=subprocess.DEVNULL,
                               stderr=subprocess.DEVNULL, start_new_session=True)]
     try:
-        deadline = time.monotonic() + 60
+        deadline = time.monotonic() + hang_guard(3)
         while not sched_file.exists() and time.monotonic() < deadline:
             time.sleep(0.2)
         address = json.loads(sched_file.read_text())["address"]
@@ -354,7 +396,7 @@ def dask_cluster(tmp_path):
         from dask.distributed import Client
 
         with Client(address, timeout="30s") as c:
-            c.wait_for_workers(2, timeout=60)
+            c.wait_for_workers(2, timeout=hang_guard(3))
         yield address, procs
     finally:
         for p in procs:
@@ -362,7 +404,7 @@ def dask_cluster(tmp_path):
                 os.killpg(p.pid, signal.SIGTERM)
         for p in procs:
             try:
-                p.wait(timeout=30)
+                p.wait(timeout=hang_guard(1.5))
             except subprocess.TimeoutExpired:
                 os.killpg(p.pid, signal.SIGKILL)
                 p.wait()
@@ -389,7 +431,7 @@ def test_a_worker_that_dies_mid_campaign_does_not_end_it(fmu_dir, tmp_path, dask
                              address, "--fmu-dir", str(fmu_dir), "--out", str(out)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     db = out / "results.sqlite"
-    deadline = time.monotonic() + 120
+    deadline = time.monotonic() + hang_guard(6)
     while time.monotonic() < deadline:
         try:
             if db.exists() and len(_rows(db)) >= 2:
@@ -398,7 +440,7 @@ def test_a_worker_that_dies_mid_campaign_does_not_end_it(fmu_dir, tmp_path, dask
             pass
         time.sleep(0.2)
     os.killpg(procs[1].pid, signal.SIGKILL)  # one worker, nanny and all, mid-campaign
-    _, stderr = proc.communicate(timeout=300)
+    _, stderr = proc.communicate(timeout=hang_guard(15))
     assert proc.returncode == 0, stderr
     rows = _rows(db)
     assert len(rows) == 16
@@ -406,3 +448,69 @@ def test_a_worker_that_dies_mid_campaign_does_not_end_it(fmu_dir, tmp_path, dask
     # recorded as failed): no run is missing.
     assert all(r["status"] == "completed" or "worker died" in (r["error"] or "")
                for r in rows.values())
+
+
+def test_a_varied_k_on_the_criterions_own_bounds_is_accepted(fmu_dir):
+    """regulator.k varied exactly over criterion (13)'s range (its bounds as Python prints
+    them) is inside it; 1 % below k_min is refused, naming the range."""
+    from cosim.campaign.run import prepare
+    from cosim.gains import gains_for
+    from cosim.study.scenarios import SCENARIOS
+    from plant.presets import preset
+
+    t = gains_for("criterion", preset(SCENARIOS["step"].preset)).tuning
+
+    def spec(lo: float, hi: float) -> CampaignSpec:
+        return CampaignSpec(controllers=("lfm",), samples=2, duration=1.0,
+                            vary=(parse_vary(f"regulator.k=uniform:{lo!r}:{hi!r}"),))
+
+    prepare(spec(t.k_min, t.k_max), fmu_dir)
+    with pytest.raises(ConfigError, match=r"outside criterion \(13\)'s range"):
+        prepare(spec(0.99 * t.k_min, t.k_max), fmu_dir)
+
+
+def test_the_end_of_half_period_chances_are_undefined_on_the_harmonic_task():
+    """The harmonic task has no half-periods: its one segment ends with the run, at no
+    particular point of the wave, so P(within 5 cm) and P(within 1 cm) are null there
+    (and defined on the step task), while P(RMS <= 2 cm) is defined on both."""
+    from cosim.campaign.report import summarize
+
+    def row(scenario: str, end: float, rms: float) -> dict:
+        return {"scenario": scenario, "controller": "lfm", "status": "completed",
+                "overshoot_m": 0.01, "settling_time_s": 10.0, "rms_error_m": rms,
+                "max_abs_error_m": 0.1, "max_segment_end_error_m": end,
+                "saturation_fraction": 0.3}
+
+    rows = [row("harmonic", 0.004, 0.015), row("step", 0.004, 0.03)]
+    groups = summarize(rows, (), 0.05, 20.0)["groups"]
+    h, s = groups["harmonic"]["lfm"], groups["step"]["lfm"]
+    assert h["p_end_error_within_5cm"] is None and h["p_end_error_within_1cm"] is None
+    assert s["p_end_error_within_5cm"] == 1.0 and s["p_end_error_within_1cm"] == 1.0
+    assert h["p_rms_within_2cm"] == 1.0 and s["p_rms_within_2cm"] == 0.0
+
+
+def test_rows_of_reads_a_campaigns_rows_and_refuses_a_missing_file(small_campaign, fmu_dir,
+                                                                   tmp_path):
+    """What the precision study reads back: every row of the results file, the same as
+    SQLite gives them; a folder without one is a ConfigError naming the file."""
+    from cosim.campaign.run import prepare, rows_of
+
+    prepared = prepare(_small_spec(), fmu_dir)
+    rows = rows_of(prepared, small_campaign[0])
+    assert {r["run_id"] for r in rows} == set(_rows(small_campaign[0] / "results.sqlite"))
+    with pytest.raises(ConfigError, match=r"results\.sqlite does not exist"):
+        rows_of(prepared, tmp_path / "none")
+
+
+def test_a_worker_writes_an_fmu_whose_folder_a_killed_write_left_behind(tmp_path):
+    """A worker killed while writing an FMU leaves its digest folder with a part file and
+    no FMU: the next write completes it (and a complete one is reused as it is)."""
+    from cosim.campaign.execution import FmuBlob, _local_file
+
+    blob = FmuBlob("X.fmu", b"not really an FMU, bytes are bytes")
+    left = tmp_path / blob.digest
+    left.mkdir()
+    (left / "X.part").write_bytes(b"not")
+    path = _local_file(tmp_path, blob)
+    assert path == left / "X.fmu" and path.read_bytes() == blob.data
+    assert _local_file(tmp_path, blob) == path

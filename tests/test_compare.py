@@ -7,9 +7,11 @@ import json
 import subprocess
 import sys
 
+from cosim.gains import gains_for
 from cosim.regulators import REGULATORS
 from cosim.study.compare import DOCS_BEGIN, DOCS_END
-from cosim.study.scenarios import SCENARIOS
+from cosim.study.scenarios import LFM, SCENARIOS
+from plant.presets import preset
 
 
 def _cli(*args, fmu_dir):
@@ -54,12 +56,64 @@ def test_every_scenario_runs_by_name_with_every_controller(tmp_path, fmu_dir):
                    "--no-plot", "--out", str(tmp_path), fmu_dir=fmu_dir)
         assert run.returncode == 0, (name, run.stderr)
         report = json.loads((tmp_path / controller / f"{name}.json").read_text())
-        assert report["controller"] == controller
-        assert report["run"]["plant_parameters"] == {
-            k: v for k, v in SCENARIOS[name].plant_parameters.items()}
+        assert report["controller"] == controller and report["preset"] == SCENARIOS[name].preset
+        assert report["run"]["plant_parameters"] == (
+            preset(SCENARIOS[name].preset) | SCENARIOS[name].plant_parameters)
         assert report["run"]["noise_std_m"] == SCENARIOS[name].noise_std
+        if controller in LFM:  # the criterion's gains, for the scenario's preset
+            gains = gains_for("criterion", preset(SCENARIOS[name].preset))
+            assert report["gains"]["source"] == "criterion"
+            assert (report["gains"]["k"], report["gains"]["h"]) == (gains.k, gains.h)
+            assert report["run"]["regulator_parameters"]["k"] == gains.k
+        else:
+            assert report["gains"] is None
 
 
 def test_unknown_controller_is_a_usage_error(tmp_path, fmu_dir):
     run = _cli("compare", "--controller", "fuzzy", "--out", str(tmp_path), fmu_dir=fmu_dir)
     assert run.returncode == 2 and "fuzzy" in run.stderr and "Traceback" not in run.stderr
+
+
+def _docs_with(tmp_path, note: str):
+    """A docs file whose marked table holds made-up rows (``x`` cells) under ``note``."""
+    docs = tmp_path / "results.md"
+    head = ("| scenario | regulator | overshoot (m) | settling (s) | RMS error (m) | "
+            "max error (m) | RMS u | u variation (1/s) | saturated | status |\n"
+            "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | --- |\n")
+    made_up = [f"| {s} | {REGULATORS[r].label} | x | x | x | x | x | x | x | made up |"
+               for s in ("step", "harmonic") for r in ("lfm", "pid")]
+    docs.write_text(f"# Results\n\n{DOCS_BEGIN}\n{note}\n\n{head}" + "\n".join(made_up)
+                    + f"\n{DOCS_END}\n\nText after.\n")
+    return docs, made_up
+
+
+NOTE_3S = ("Measured by `python -m cosim compare` (3 s per run at T_delta = 1 ms; figures in "
+           "`results/compare/`).")
+
+
+def test_compare_docs_for_a_subset_updates_only_its_rows(tmp_path, fmu_dir):
+    docs, made_up = _docs_with(tmp_path, NOTE_3S)
+    run = _cli("compare", "--duration", "3", "--scenario", "step", "--controller", "pid",
+               "--no-plot", "--out", str(tmp_path / "c"), "--docs", str(docs), fmu_dir=fmu_dir)
+    assert run.returncode == 0, run.stderr
+    text = docs.read_text()
+    lines = [x for x in text.splitlines() if x.startswith("| step") or x.startswith("| harm")]
+    assert lines[0] == made_up[0] and lines[2:] == made_up[2:]  # step/LFM, harmonic kept
+    assert lines[1].startswith("| step | PID | ") and lines[1].endswith("| completed |")
+    assert text.endswith(f"{DOCS_END}\n\nText after.\n") and text.count(DOCS_BEGIN) == 1
+
+
+def test_compare_docs_refused_before_running(tmp_path, fmu_dir):
+    """A table measured otherwise that a subset would leave beside new rows, and a file
+    that is not UTF-8 (before: found after all the runs): exit 2, nothing run."""
+    docs, _ = _docs_with(tmp_path, NOTE_3S.replace("3 s", "100 s"))
+    out = tmp_path / "c"
+    run = _cli("compare", "--duration", "3", "--scenario", "step", "--controller", "pid",
+               "--out", str(out), "--docs", str(docs), fmu_dir=fmu_dir)
+    assert run.returncode == 2 and "its table was measured otherwise" in run.stderr, run.stderr
+    assert not out.exists()
+    docs.write_bytes(b"# R\xe9sultats\n")
+    run = _cli("compare", "--duration", "3", "--out", str(out), "--docs", str(docs),
+               fmu_dir=fmu_dir)
+    assert run.returncode == 2 and "not UTF-8 text" in run.stderr, run.stderr
+    assert not out.exists()

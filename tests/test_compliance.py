@@ -185,7 +185,9 @@ def test_the_ssp_is_valid_ssp_1_0_with_each_tools_fixed_step_master(ssp_file, fm
     ns = {"ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
           "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon"}
     masters = doc.xpath("ssd:System/ssd:Annotations/ssc:Annotation/@type", namespaces=ns)
-    assert masters == ["org.open-simulation-platform", "org.openmodelica"]
+    # OMSimulator reads only the first annotation of a system (it aborted with libcosim's
+    # first); libcosim and ecos find theirs by type (test_third_party runs both on it).
+    assert masters == ["org.openmodelica", "org.open-simulation-platform"]
     steps = doc.xpath("ssd:System/ssd:Annotations//*[local-name()='FixedStepMaster']/@stepSize",
                       namespaces=ns)
     assert steps == ["0.001", "0.001"]
@@ -219,9 +221,8 @@ def test_each_fmu_declares_what_it_needs_to_run(fmu_dir, name):
                         f"{sys.version_info.major}.{sys.version_info.minor}; in a host that is "
                         "not Python, the environment variable ROV_FMU_PYTHON names the one to use)")
     assert md.description.endswith(f"Needs {python} and "
-                                   + ("moordyn (only for the dynamic tether, tether_model = 1), "
-                                      "scipy (only for a heavy tether, w_c > 0, whose shallow "
-                                      "nodes are shot)" if name == "RovPlant" else
+                                   + (f"moordyn ({spec.requires['moordyn']}), "
+                                      f"scipy ({spec.requires['scipy']})" if name == "RovPlant" else
                                       "no package beyond the standard library")
                                    + " (resources/REQUIREMENTS.txt)")
     assert [ln for ln in lines if ln.startswith("package")] == (

@@ -322,3 +322,29 @@ def test_compute_metrics_reads_the_run_it_is_given():
         assert got["steps"] == round(duration * 1000)
         assert got["last_segment_unfinished"] is unfinished
         assert got["wall_time_s"] == r.info.wall_time_s
+
+
+def test_control_activity_by_hand():
+    """u = 0, 1, -1, -1, 0.5 at dt = 1 s, fed in two blocks: total variation 1 + 2 + 0 +
+    1.5 = 4.5 over 4 s, 1.125 1/s; rates 1, -2, 0, 1.5 1/s: RMS sqrt(7.25 / 4)."""
+    u = np.array([0.0, 1.0, -1.0, -1.0, 0.5])
+    t = np.arange(5.0)
+    acc = MetricsAccumulator(piecewise_constant=True)
+    for a, b in ((0, 2), (2, 5)):
+        acc.update(t[a:b], np.ones(b - a), np.ones(b - a), None, u[a:b])
+    m = acc.finish(steps=4, wall_time_s=None, ended_at_switch=True)
+    assert m.u_variation_per_s == pytest.approx(1.125, rel=1e-15)
+    assert m.u_rate_rms_per_s == pytest.approx(math.sqrt(7.25 / 4), rel=1e-15)
+    none = _metrics(STEP)  # no u given: no activity, not a zero that looks real
+    assert none.u_variation_per_s is None and none.u_rate_rms_per_s is None
+
+
+def test_the_rms_over_unsaturated_samples_leaves_the_saturated_ones_out():
+    """STEP's window t = 5..9 (0.01, -0.015, 0.005, 0, 0) with t = 6 saturated: the
+    unsaturated RMS is over 0.01, 0.005, 0, 0: sqrt(1.25e-4 / 4); the plain RMS keeps
+    all five; without the flag there is none."""
+    sat = [1, 1, 0, 0, 0, 0, 1, 0, 0, 0]
+    m = _metrics(STEP, sat=sat, blocks=(3,))
+    assert m.rms_error_m == pytest.approx(math.sqrt(3.5e-4 / 5), rel=1e-12)
+    assert m.rms_error_unsaturated_m == pytest.approx(math.sqrt(1.25e-4 / 4), rel=1e-12)
+    assert _metrics(STEP).rms_error_unsaturated_m is None

@@ -63,6 +63,39 @@ def test_the_model_description_states_the_declared_structure(fmu_dir, name):
         assert "whole multiple of the parameter T_delta" in md.description
 
 
+@pytest.mark.parametrize("name", FMUS)
+def test_the_initial_unknowns_state_their_dependencies(fmu_dir, name):
+    """Each output's dependencies during initialization: the inputs it depends on when
+    stepping (its feedthrough) and every parameter; never every input, which the
+    attribute's absence meant (OMSimulator saw an algebraic loop through the plant's y)."""
+    spec = _slave_spec(name)
+    md = read_model_description(str(fmu_dir / f"{name}.fmu"))
+    params = {v.name for v in md.modelVariables if v.causality == "parameter"}
+    got = {u.variable.name: {d.name for d in u.dependencies} for u in md.initialUnknowns}
+    outputs = [s.name for s in spec.signals if s.causality == "output"]
+    assert got == {o: set(spec.dependencies(o)) | params for o in outputs}
+    if name == "RovPlant":
+        assert "u" not in got["y"] and "u" in got["F_p"]
+
+
+@pytest.mark.parametrize("name", FMUS)
+def test_an_input_set_during_initialization_moves_only_its_dependents(fmu_dir, name):
+    """The dependencies above, observed: each input set before fmi2ExitInitializationMode
+    to its operating value and to a value away from it; the outputs that differ after
+    initialization are among those declared to depend on it."""
+    spec = _slave_spec(name)
+    path = fmu_dir / f"{name}.fmu"
+    md = read_model_description(str(path))
+    for inp, value in OPERATING_POINT[name].items():
+        seen = []
+        for v in (value, value + (0.5 if inp == "u" else 5.0)):
+            with open_slave(path, parameters={inp: v}) as (slave, _vr):
+                seen.append(_outputs(slave, md))
+        moved = {o for o in seen[0] if seen[0][o] != seen[1][o]}
+        declared = {o for o in seen[0] if inp in spec.dependencies(o)}
+        assert moved <= declared, f"{name}: {inp} at initialization moved {moved - declared}"
+
+
 def test_the_default_experiment_is_the_masters_default_run():
     cfg = RunConfig()
     assert DEFAULT_EXPERIMENT == {"startTime": cfg.t0, "stopTime": cfg.t0 + cfg.duration,
@@ -234,6 +267,7 @@ def test_a_state_restores_the_clock_and_foreign_bytes_are_refused(regulator_fmu)
         del messages[:]
         with pytest.raises(FMICallException, match="status 3"):
             slave.deSerializeFMUstate(b"not a state of this FMU, long enough")
-        assert messages[-1][3] == ("fmi2DeSerializeFMUstate refused: 36 bytes that this FMU "
-                                   "did not serialize")
+        assert messages[-1][3] == ("fmi2DeSerializeFMUstate refused: 36 bytes that are not a "
+                                   "state this FMU serialized (a state starts with 88 bytes "
+                                   "of header, \"rovfmus3\" first)")
         slave.freeFMUstate(state)

@@ -10,18 +10,22 @@ import numpy as np
 import pytest
 
 from paramspec import ParameterError
-from plant.propulsion import PropulsionParameters, Thruster
+from plant.propulsion import Drive, PropulsionParameters, Thruster
 from plant.rov import RovModel, RovParameters, tether_table
 from plant.tether import TetherConfig, solve_tether
 from regulator.tuning import alpha2_range_from_map
 
-#: The default (towed) tether problem, and the ballast that trims it at 10 m by hand:
-#: the trim's definition, minus the line's pull there.
+#: The default (towed) tether problem, the default driver (thrust-linearised, a linear
+#: request) of the default thruster, and the trim thrust (N): the by-hand equations of
+#: the plant below go through them.
 TOWED = RovParameters().tether(2.5)
+DRIVE = Drive(Thruster())
+TRIM = 40.0
 
 
 def _ballast() -> float:
-    return -tether_table(TOWED).force(10.0)
+    """The trim's definition by hand: minus the line's pull at 10 m and the trim thrust."""
+    return -tether_table(TOWED).force(10.0) - TRIM
 
 
 def test_thrust_calibration():
@@ -147,13 +151,13 @@ def test_tether_table_against_an_independent_collocation_solution():
 def test_top_speed_is_where_thrust_and_tether_balance_the_drag():
     """docs/model.md: full thrust gives at most about 0.72 m/s. By hand, the terminal
     speed v* solves F_p(1, v) + F_c + ballast = 0.5 rho k_h S v^2 (F_c the tether's
-    upward pull at the depth, the ballast minus its pull at 10 m): 0.60 m/s with no net
-    pull, 0.74 m/s with the net 93 N of 12.5 m, the deepest point of the step run. An
-    open-loop climb from rest at 12.5 m never exceeds that bound, and after its first
-    second follows v* of the depth it is at within 0.01 m/s: it decelerates by at most
-    0.04 m/s^2 (4 N on 100 kg), against the drag's slope 2 q v plus the thrust's loss
-    with speed (112 N per m/s), at least 450 N per m/s down to the 0.28 m/s it reaches:
-    at most 0.009 m/s above v*."""
+    upward pull at the depth, the ballast minus its pull at 10 m and the 40 N trim
+    thrust): 0.60 m/s with no net pull, 0.69 m/s with the net 53 N of 12.5 m, the deepest
+    point of the step run. An open-loop climb from rest at 12.5 m never exceeds that
+    bound, and after its first second follows v* of the depth it is at within 0.01 m/s:
+    it decelerates by at most 0.04 m/s^2 (4 N on 100 kg), against the drag's slope 2 q v
+    plus the thrust's loss with speed (112 N per m/s), at least 450 N per m/s: at most
+    0.009 m/s above v* (measured 0.0076)."""
     from scipy.optimize import brentq
 
     thruster, table, q = Thruster(), tether_table(TOWED), 0.5 * 1025.0 * 1.5 * 0.5
@@ -163,7 +167,7 @@ def test_top_speed_is_where_thrust_and_tether_balance_the_drag():
         return brentq(lambda v: thruster.force(1.0, v) + F - q * v * abs(v), 0.0, 3.0)
 
     net = table.force(12.5) + ballast
-    assert f"{v_star(0.0):.2f}" == "0.60" and f"{v_star(net):.2f}" == "0.74"
+    assert f"{v_star(0.0):.2f}" == "0.60" and f"{v_star(net):.2f}" == "0.69"
     m = RovModel(RovParameters(y0=-12.5))
     m.set_input(1.0)
     top = 0.0
@@ -173,37 +177,49 @@ def test_top_speed_is_where_thrust_and_tether_balance_the_drag():
         assert m.v <= v_star(net)
         if k % 500 == 499 and k > 1000:
             assert 0.0 <= m.v - v_star(table.force(-m.y) + ballast) < 0.01, k
-    assert f"{top:.2f}" == "0.72"
+    assert f"{top:.2f}" == "0.66"
 
 
 def test_tether_stiffens_and_overload_is_reported():
-    p = RovParameters(towed=False, F_break=500.0, y0=-19.0)  # the held line, near taut
+    """The break is on the line's largest tension, at the stern: 1300.5 N at 19 m on the
+    held line near taut (its vertical pull on the ROV, 432.7 N, is a third of that),
+    1644.5 N at 20.5 m."""
+    p = RovParameters(towed=False, F_break=1500.0, y0=-19.0)  # the held line, near taut
     m = RovModel(p)
-    assert m.overload is False and 400 < m.F_c < 500  # 432.7 N at 19 m, 536 N at 20 m
+    assert m.overload is False and 400 < m.F_c < 500 and 1250 < m.T_max < 1500
+    sol = solve_tether(p.tether(2.5), 19.0)
+    assert m.T_max == pytest.approx(sol.tension_stern, rel=1e-3)  # the table's 0.1 %
+    assert sol.tension_stern > sol.tension_rov  # the largest along the line
     m.y = -20.5
     m.evaluate()
-    assert m.overload is True and m.F_c > 500
+    assert m.overload is True and m.F_c < 1500 < m.T_max
+    assert m.overload_message() == (
+        f"tether overload at t = 0 s: the tension at the stern (the tow point), "
+        f"{m.T_max:.6g} N, exceeds F_break = 1500 N (ROV at depth 20.5 m)")
 
 
 def test_rk4_against_solve_ivp():
-    """100 s open loop, u piecewise constant (0.5 s pieces): |y - y_ref| < 1e-8 m.
+    """100 s open loop, u piecewise constant (0.5 s pieces), against scipy's DOP853.
 
-    Regression guard with the measured value: 1.1e-10 m (RK4's global error goes as
-    dt^4). The bound leaves a factor 100 and still fails a second-order scheme, whose
-    error at 1 ms would be of the order of dt^2 = 1e-6 m."""
+    The reference is solved at two tolerances, 1e-12 and 1e-13 relative: their spread
+    bounds its own error (measured: 1.4e-13 m with scipy 1.10 and 1.17; the reference's
+    error at the 1e-10 used before was 4e-11 m with either, and 1.4e-8 m in one user's
+    install), and must stay below a tenth of the bound. Then |y - y_ref| < 1e-9 m + the
+    spread: a regression guard on the measured 1.2e-12 m (RK4's global error at 1 ms,
+    dt^4), which still fails a second-order scheme by three orders (dt^2 = 1e-6 m)."""
     from scipy.integrate import solve_ivp
 
     model = RovModel()
     thruster, table, ballast = Thruster(), tether_table(TOWED), _ballast()
     dt, piece = 0.001, 500
-    y_ref = [model.y, model.v]
-    worst = 0.0
+    refs = {rtol: [model.y, model.v] for rtol in (1e-12, 1e-13)}
+    worst = spread = 0.0
 
     def accel(x, u):
         # Eq. (21) written out here, not the model's own right-hand side: 100 kg, the
         # ballast, full efficiency, the body drag by hand, the tether table.
         y, v = x
-        return (thruster.force(u, v) - 0.5 * 1025.0 * 1.5 * 0.5 * abs(v) * v
+        return (thruster.force(DRIVE(u), v) - 0.5 * 1025.0 * 1.5 * 0.5 * abs(v) * v
                 + table.force(-y) + ballast) / 100.0
 
     for j in range(200):
@@ -212,12 +228,15 @@ def test_rk4_against_solve_ivp():
         t0 = j * piece * dt
         for k in range(piece):
             model.advance(t0 + k * dt, dt)
-        sol = solve_ivp(lambda _t, x, u=u: [x[1], accel(x, u)], (t0, t0 + piece * dt),
-                        y_ref, method="DOP853", rtol=1e-10, atol=1e-12)
-        y_ref = list(sol.y[:, -1])
-        worst = max(worst, abs(model.y - y_ref[0]))
+        for rtol, x0 in refs.items():
+            sol = solve_ivp(lambda _t, x, u=u: [x[1], accel(x, u)], (t0, t0 + piece * dt),
+                            x0, method="DOP853", rtol=rtol, atol=rtol * 1e-2)
+            refs[rtol] = list(sol.y[:, -1])
+        spread = max(spread, abs(refs[1e-12][0] - refs[1e-13][0]))
+        worst = max(worst, abs(model.y - refs[1e-13][0]))
         assert 5.0 < -model.y < 20.0  # the run stays in the tether's working range
-    assert worst < 1e-8
+    assert spread < 1e-10, f"the reference itself is uncertain by {spread:.3g} m"
+    assert worst < 1e-9 + spread
 
 
 def _direct_force(cfg: TetherConfig, depth: float) -> float:
@@ -236,9 +255,9 @@ def _direct_force(cfg: TetherConfig, depth: float) -> float:
 def test_uncertainty_parameters_are_neutral_by_default():
     """With the defaults the outputs are eq. (21) by hand, before and after the times
     the payload and the current would switch: m = 100 kg, F_b = 0 beyond the ballast,
-    full thrust, the body drag -0.5 rho k_h S |v| v, and the tether force of the direct
-    solution at 10 m (not the table) for the one flow of 1.5 - (-1) = 2.5 m/s; the
-    ballast is minus that force (trimmed at 10 m)."""
+    full thrust through the drive, the body drag -0.5 rho k_h S |v| v, and the tether
+    force of the direct solution at 10 m (not the table) for the one flow of
+    1.5 - (-1) = 2.5 m/s; the ballast is minus that force and the 40 N trim thrust."""
     model = RovModel()
     thruster = Thruster()
     direct = _direct_force(RovParameters().tether(2.5), 10.0)
@@ -247,9 +266,9 @@ def test_uncertainty_parameters_are_neutral_by_default():
         model.set_input(-0.3)
         F_h = -0.5 * 1025.0 * 1.5 * 0.5 * 0.2 * 0.2  # = -15.375 N
         assert model.F_h == pytest.approx(F_h, rel=1e-12)
-        assert model.F_p == thruster.force(-0.3, 0.2)
+        assert model.F_p == thruster.force(DRIVE(-0.3), 0.2)
         assert model.F_c == pytest.approx(direct, rel=1e-3)  # the table's 0.1 %
-        assert model.ballast == pytest.approx(-direct, rel=1e-3)
+        assert model.ballast == pytest.approx(-direct - TRIM, rel=1e-3)
         assert model.a == pytest.approx((model.F_p + F_h + model.F_c + model.ballast) / 100.0,
                                         rel=1e-12)
 
@@ -267,8 +286,8 @@ def test_payload_current_and_efficiency_act_when_set():
     pay.evaluate()
     assert pay.a == pytest.approx(base.a * 100.0 / 140.0)  # same force, heavier
     wet = RovModel(RovParameters(m_payload=40.0, W_payload=124.3, t_payload=0.5))
-    wet.t, wet.y, wet.v, wet.u = 1.0, base.y, base.v, base.u
-    wet.evaluate()
+    wet.t, wet.y, wet.v = 1.0, base.y, base.v
+    wet.set_input(base.u)
     assert wet.a == pytest.approx((base.a * 100.0 - 124.3) / 140.0)  # and its weight down
     # A weightless tether (w_c = 0) is loaded by drag alone, which goes as U^2: the same
     # shape with every tension scaled, so F_c(U = 1.5) = (1.5/2.5)^2 F_c(U = 2.5) at one
@@ -276,21 +295,21 @@ def test_payload_current_and_efficiency_act_when_set():
     cur.y, cur.v = base.y, base.v
     cur.evaluate()
     assert cur.F_c == pytest.approx(base.F_c * (1.5 / 2.5) ** 2, rel=2e-3)
-    assert eff.F_p == pytest.approx(0.7 * Thruster().force(0.5, eff.v))
+    assert eff.F_p == pytest.approx(0.7 * Thruster().force(DRIVE(0.5), eff.v))
 
 
 def test_payload_and_current_act_from_their_instant_on():
     """Before t_payload (t_current) the plant is the neutral one exactly; from that
     instant on, inclusive, the payload (the new current) acts."""
     base = RovModel()
-    base.t, base.y, base.v, base.u = 0.0, -10.0, 0.3, 0.4
-    base.evaluate()
+    base.t, base.y, base.v = 0.0, -10.0, 0.3
+    base.set_input(0.4)
     pay = RovModel(RovParameters(m_payload=40.0, W_payload=124.3, t_payload=0.5))
     cur = RovModel(RovParameters(dv_wg=1.0, t_current=0.5))
     for m in (pay, cur):
-        m.y, m.v, m.u = base.y, base.v, base.u
+        m.y, m.v = base.y, base.v
         m.t = 0.4999
-        m.evaluate()
+        m.set_input(base.u)
         assert (m.a, m.F_c) == (base.a, base.F_c)
         m.t = 0.5
         m.evaluate()
@@ -329,10 +348,10 @@ def test_plant_refusals_name_the_parameter_its_value_and_range():
 def test_driver_gain_and_density_reach_the_thruster():
     """k_u and rho of the plant are the thruster's (a mutation run found no test that
     would notice the thruster built with its own defaults)."""
-    p = RovParameters(k_u=280.0, rho=1000.0)
+    p = RovParameters(k_u=280.0, rho=1000.0, drive=0)  # the voltage drive: u_v = u
     m = RovModel(p)
-    m.v, m.u = 0.2, 0.6
-    m.evaluate()
+    m.v = 0.2
+    m.set_input(0.6)
     expected = Thruster(PropulsionParameters(k_u=280.0), rho=1000.0).force(0.6, 0.2)
     assert m.F_p == expected > 0.0
     assert expected not in (Thruster(PropulsionParameters(k_u=280.0)).force(0.6, 0.2),
@@ -345,7 +364,7 @@ def test_input_is_clamped():
     assert m.set_input(-1.5) is True and m.u == -1.0
     assert m.set_input(-0.2) is False and m.u == -0.2
     assert m.set_input(1.0) is False and m.set_input(-1.0) is False  # the limits are inside
-    assert m.thruster_force(0.5) == Thruster().force(0.5, 0.0)  # at rest by default
+    assert m.thruster_force(0.5) == Thruster().force(DRIVE(0.5), 0.0)  # at rest by default
     m.t, m.y = 3.0, -12.0
     m.reset()
     assert (m.t, m.y, m.v, m.u) == (0.0, -10.0, 0.0, 0.0)
@@ -391,7 +410,7 @@ def test_the_uncertainties_act_on_the_motion_from_their_instant():
         for (t0, t1), (m, f, eta, tab) in (((0.0, 0.5), before), ((0.5, 1.0),
                                                                   (m1, f1, eta1, tab1))):
             sol = solve_ivp(lambda _t, s, m=m, f=f, eta=eta, tab=tab: [
-                s[1], (eta * thruster.force(0.5, s[1]) - q * abs(s[1]) * s[1]
+                s[1], (eta * thruster.force(DRIVE(0.5), s[1]) - q * abs(s[1]) * s[1]
                        + tab.force(-s[0]) + f) / m], (t0, t1), x, method="DOP853",
                 rtol=1e-10, atol=1e-12)
             x = list(sol.y[:, -1])
@@ -408,7 +427,7 @@ def test_divergence_is_named_and_its_thresholds_are_inside():
     m.y = math.nan
     assert m.divergence() == (
         "the plant's state diverged at t = 0 s (non-finite state: y = nan m, v = 0 m/s, "
-        "a = 0 m/s2): the integration is unstable; check m = 100 kg, m_payload and "
+        "a = -0.4 m/s2): the integration is unstable; check m = 100 kg, m_payload and "
         "dt_int = 0.001 s")
     for attr, value, why in (("y", math.nan, "non-finite state"),
                              ("v", math.inf, "non-finite state"),
@@ -520,9 +539,9 @@ def test_the_energy_drawn_against_solve_ivp():
 
     def rhs(_t, x, u):
         y, v, _ = x
-        a = (thruster.force(u, v) - 0.5 * 1025.0 * 1.5 * 0.5 * abs(v) * v
+        a = (thruster.force(DRIVE(u), v) - 0.5 * 1025.0 * 1.5 * 0.5 * abs(v) * v
              + table.force(-y) + ballast) / 100.0
-        return [v, a, thruster.operating_point(u, v).P_el]
+        return [v, a, thruster.operating_point(DRIVE(u), v).P_el]
 
     for j in range(10):
         u = (0.9, -0.6, 0.4, -1.0, 0.2)[j % 5]
@@ -534,4 +553,4 @@ def test_the_energy_drawn_against_solve_ivp():
         x_ref = list(sol.y[:, -1])
     assert x_ref[2] > 5e3
     assert model.E_el == pytest.approx(x_ref[2], rel=1e-6)
-    assert model.P_el == thruster.operating_point(model.u, model.v).P_el
+    assert model.P_el == thruster.operating_point(model.u_v, model.v).P_el

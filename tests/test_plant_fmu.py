@@ -51,11 +51,11 @@ def test_the_fmus_outputs_obey_eq_21_by_hand(plant_fmu):
     """Independent of the bundled model: on the FMU's own outputs, the drag is
     -0.5 rho k_h S |v| v (Table-1: 1025 kg/m3, 1.5, 0.5 m2), opposes the motion, and
     m a = F_p + F_h + F_c + ballast with m = 100 kg, F_b = 0 and the ballast trimming the
-    ROV at its start (10 m): minus F_c there."""
+    ROV at its start (10 m) on 40 N of thrust: minus F_c there and minus 40 N."""
     with open_slave(plant_fmu) as (s, vr):
         out_vr = [vr[x] for x in OUT]
-        ballast = -s.getReal([vr["F_c"]])[0]
-        assert 250.0 < -ballast < 260.0  # the towed line's 257.9 N of docs/model.md
+        ballast = -s.getReal([vr["F_c"]])[0] - 40.0
+        assert 290.0 < -ballast < 300.0  # the towed line's 257.9 N of docs/model.md, + 40
         seen_up = seen_down = False
         for k in range(6000):
             s.setReal([vr["u"]], [1.0 if k < 3000 else -1.0])
@@ -89,12 +89,16 @@ def test_out_of_range_u_is_clamped_and_nonfinite_is_an_error(plant_fmu):
 
 
 def test_tether_overload_fails_the_step_and_sets_the_flag(plant_fmu):
-    with open_slave(plant_fmu, parameters={"F_break": 300.0}) as (s, vr):
-        s.setReal([vr["u"]], [-1.0])  # dive until the tether force passes 300 N
+    messages = []
+    with open_slave(plant_fmu, parameters={"F_break": 1962.0}, messages=messages) as (s, vr):
+        s.setReal([vr["u"]], [-1.0])  # dive until the tension passes 1962 N (11.2 m)
         k = 0
         with pytest.raises(FMICallException):
             while k < 60000:
                 s.doStep(k * 0.001, 0.001)
                 k += 1
         assert s.getBoolean([vr["tether_overload"]]) == [True]
-        assert s.getReal([vr["F_c"]])[0] > 300.0  # the step that passed F_break
+        T_max, y = s.getReal([vr["T_max"], vr["y"]])
+    assert T_max > 1962.0 and 11.0 < -y < 11.5  # the step that passed F_break
+    assert any("the tension at the stern (the tow point)" in m[3] and "exceeds F_break = "
+               "1962 N" in m[3] for m in messages)

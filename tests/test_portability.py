@@ -24,6 +24,7 @@ import numpy as np
 import pytest
 from c_hosts import BUILD_PYTHON, ClosedLoop, compile_host, elsewhere, environment, read_csv
 from fmpy_driver import fmu_variant, open_slave
+from patience import hang_guard
 
 from cosim.config import RunConfig
 from cosim.fmi.build import PYTHON_VERSIONS, ROOT
@@ -54,7 +55,7 @@ def _host(host_binary, loop, out, cmd_wrap=lambda c: c, **env):
     ``cmd_wrap`` (e.g. :func:`elsewhere`), with the environment variables ``env``."""
     proc = subprocess.run(cmd_wrap([*environment(COSIM_HOST_LOG="1", **env), str(host_binary),
                                     *loop.args(2.0, out)]),
-                          capture_output=True, text=True, timeout=300)
+                          capture_output=True, text=True, timeout=hang_guard(15))
     return proc
 
 
@@ -227,7 +228,7 @@ def test_pythonfmus_own_messages_reach_the_host_with_a_category(regulator_fmu, t
                          add={"resources/slavemodule.txt": b"no_slave_here",
                               "resources/no_slave_here.py": b"x = 1\n"})
     out = subprocess.run([sys.executable, "-c", _INSTANTIATE, str(broken),
-                          str(Path(__file__).parent)], capture_output=True, text=True, timeout=120)
+                          str(Path(__file__).parent)], capture_output=True, text=True, timeout=hang_guard(6))
     *messages, raised = json.loads(out.stdout)
     assert "Failed to instantiate" in raised
     assert [(status, category) for _, status, category, _ in messages] == [(4, "logStatusFatal")]
@@ -301,7 +302,7 @@ def _debian_master(debian_fmpy, regulator_fmu, plant_fmu, plant_parameters, hide
                      DEBIAN_PYTHON, "-c",
                      _MASTER, str(regulator_fmu), str(plant_fmu), json.dumps(plant_parameters)],
                     hide=(*BUILD_PYTHON, *hide))
-    return subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=hang_guard(15))
 
 
 @pytest.mark.parametrize("w_c", [0.0, 2.0], ids=["default", "heavy-tether"])
@@ -406,7 +407,7 @@ def test_two_builds_of_one_fmu_in_one_c_process_each_run_their_own_code(
     both = tmp_path / "both.csv"
     proc = subprocess.run([*environment(), str(host_binary),
                            *loop.args(10.0, both, regulator2=other)],
-                          capture_output=True, text=True, timeout=300)
+                          capture_output=True, text=True, timeout=hang_guard(15))
     assert proc.returncode == 0, proc.stderr
     c = read_csv(both)
     y_g = -10.0 + 2.5 * np.sign(np.sin(2 * np.pi * 0.02 * c["time"]))  # the host's task

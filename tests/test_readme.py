@@ -1,4 +1,5 @@
-"""Every snippet of README.md marked ``<!-- tested: NAME -->`` runs as a user would run it."""
+"""Every snippet of README.md and the docs marked ``<!-- tested: NAME -->`` runs as a user
+would run it, and prints what its ``<!-- output: NAME -->`` block says."""
 
 from __future__ import annotations
 
@@ -9,11 +10,18 @@ import sys
 from pathlib import Path
 
 import pytest
+from patience import hang_guard
 
 ROOT = Path(__file__).resolve().parent.parent
 BLOCK = re.compile(r"<!-- tested: ([\w-]+) -->\s*```(\w+)\n(.*?)```", re.S)
-SNIPPETS = {m.group(1): (m.group(2), m.group(3)) for m in BLOCK.finditer(
-    (ROOT / "README.md").read_text())}
+OUTPUT = re.compile(r"<!-- output: ([\w-]+) -->\s*```text\n(.*?)```", re.S)
+#: The pages that hold snippets, and which.
+PAGES = {"README.md": {"fmpy"}, "docs/interop.md": {"libcosimpy", "ecospy", "c-host"},
+         "docs/campaigns.md": {"campaign"}}
+TEXTS = {page: (ROOT / page).read_text() for page in PAGES}
+SNIPPETS = {m.group(1): (m.group(2), m.group(3)) for text in TEXTS.values()
+            for m in BLOCK.finditer(text)}
+OUTPUTS = {m.group(1): m.group(2) for text in TEXTS.values() for m in OUTPUT.finditer(text)}
 
 
 @pytest.fixture(scope="module")
@@ -25,8 +33,30 @@ def workdir(fmu_dir, tmp_path_factory):
     return d
 
 
-def test_the_readme_has_its_tested_snippets():
-    assert set(SNIPPETS) == {"fmpy", "libcosimpy", "ecospy", "c-host", "campaign"}
+COMMAND = re.compile(r"<!-- command: ([\w-]+) -->\s*```sh\n(.*?)\n```", re.S)
+COMMANDS = {m.group(1): m.group(2) for m in COMMAND.finditer((ROOT / "README.md").read_text())}
+
+
+def test_ci_runs_the_readmes_test_command_as_written():
+    """The two set-up commands are one line each, and .ci/run's last line is the test
+    command itself, so the command a newcomer copies is the one CI runs."""
+    assert set(COMMANDS) == {"main-job", "tests"}
+    assert all("\n" not in c for c in COMMANDS.values())
+    ci = (ROOT / ".ci" / "run").read_text().rstrip("\n").splitlines()
+    assert ci[-1] == COMMANDS["tests"]
+    assert COMMANDS["main-job"].endswith("python -m cosim run")
+    assert COMMANDS["tests"].startswith("apt-get update")  # its system packages too
+
+
+def test_the_pages_have_their_tested_snippets_each_with_its_output():
+    for page, names in PAGES.items():
+        assert {m.group(1) for m in BLOCK.finditer(TEXTS[page])} == names, page
+    assert set(OUTPUTS) == set(SNIPPETS)
+
+
+def _comparable(text: str) -> list[str]:
+    """The lines a snippet's output must match: all but a campaign's timing line."""
+    return [line.rstrip() for line in text.strip().splitlines() if not line.startswith("ran ")]
 
 
 @pytest.mark.parametrize("name", sorted(SNIPPETS))
@@ -37,9 +67,10 @@ def test_snippet_runs(workdir, name):
     env = {"PATH": f"{env_path}:/usr/bin:/bin", "HOME": str(Path.home())}
     env["TMPDIR"] = str(workdir)
     env["ROV_LFM_CACHE_DIR"] = os.environ["ROV_LFM_CACHE_DIR"]  # conftest's, not ~/.cache
-    out = subprocess.run(cmd, cwd=workdir, capture_output=True, text=True, timeout=600, env=env)
+    out = subprocess.run(cmd, cwd=workdir, capture_output=True, text=True,
+                         timeout=hang_guard(60 if name == "campaign" else 30), env=env)
     assert out.returncode == 0, out.stdout + out.stderr
-    assert out.stdout.strip(), "the snippet printed nothing"
+    assert _comparable(out.stdout) == _comparable(OUTPUTS[name]), out.stdout
     if name == "campaign":
         import sqlite3
 
@@ -49,8 +80,9 @@ def test_snippet_runs(workdir, name):
         return
     depths = [float(line.split(":")[1].split()[0]) for line in out.stdout.strip().splitlines()]
     if name == "fmpy":
-        # Open loop from 10 m at u = 0 (no thrust): the towed vehicle's ballast is the
-        # tether's 257.9 N there, so it stays; 124.3 N of payload wet weight sinks it.
+        # Open loop from 10 m on the 40 N of trim thrust: the towed vehicle's ballast is
+        # the tether's 257.9 N there and that thrust, so it stays; 124.3 N of payload wet
+        # weight sinks it.
         bare, loaded = depths
         assert abs(bare - 10.0) < 1e-3 and loaded > 10.1
     else:

@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 from cli_lines import PROGRESS
 from fmpy_driver import fmu_variant
+from patience import hang_guard
 
 
 def _env(tmp_path: Path) -> dict[str, str]:
@@ -27,9 +28,10 @@ def _env(tmp_path: Path) -> dict[str, str]:
 
 
 def _run_cmd(tmp_path, regulator_fmu, plant_fmu, *extra, out=None):
+    """A run of the step task that writes every step (large files, written for long)."""
     return [sys.executable, "-m", "cosim", "run", "--scenario", "step", "--no-plot",
             "--out", str(out or tmp_path / "out"), "--regulator", str(regulator_fmu),
-            "--plant", str(plant_fmu), *extra]
+            "--plant", str(plant_fmu), "--output-interval", "0.001", *extra]
 
 
 def _children(pid: int) -> list[int]:
@@ -55,7 +57,7 @@ def _start_long_run(tmp_path, regulator_fmu, plant_fmu):
                  "--output-interval", "0.01"),
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_env(tmp_path))
     staged = tmp_path / "out" / "Regulator" / f".part-{proc.pid}-step.csv"
-    deadline = time.time() + 120
+    deadline = time.time() + hang_guard(6)
     while time.time() < deadline and (not staged.exists() or staged.stat().st_size < 50_000):
         time.sleep(0.1)
     assert staged.exists(), proc.stderr.read() if proc.poll() is not None else "no CSV"
@@ -67,7 +69,7 @@ def test_a_stop_signal_ends_the_run_cleanly(tmp_path, regulator_fmu, plant_fmu, 
     proc, children = _start_long_run(tmp_path, regulator_fmu, plant_fmu)
     assert children, "the CSV writer child should exist"
     proc.send_signal(signum)
-    _, err = proc.communicate(timeout=60)
+    _, err = proc.communicate(timeout=hang_guard(3))
     assert proc.returncode == 128 + signum, err
     assert f"interrupted by {signal.Signals(signum).name}" in err and "Traceback" not in err
     lines = err.strip().splitlines()  # progress lines, then one error line
@@ -83,15 +85,37 @@ def test_a_stop_signal_ends_the_run_cleanly(tmp_path, regulator_fmu, plant_fmu, 
     # Every row of the steps taken (one kept every 10 steps), the first block's at least.
     assert len(rows) >= 1000 and len(rows) == math.ceil(report["run"]["steps"] / 10)
     assert np.all(np.diff(rows[:, 0]) > 0)
-    assert sorted(p.name for p in folder.iterdir()) == [".lock", "step.csv", "step.json"]
+    # No .lock left; index.json names the run that wrote the files.
+    assert sorted(p.name for p in folder.iterdir()) == ["index.json", "step.csv", "step.json"]
+    index = json.loads((folder / "index.json").read_text())
+    assert index["files"]["step"] == {**index["files"]["step"], "batch": report["batch"],
+                                      "status": "interrupted"}
+
+
+def test_a_killed_csv_writer_fails_the_run_and_its_json_says_what_the_csv_holds(
+        tmp_path, regulator_fmu, plant_fmu):
+    """Before, the CSV ended at 9.99 s while the JSON said t_end = 19.999 s."""
+    proc, children = _start_long_run(tmp_path, regulator_fmu, plant_fmu)
+    assert len(children) == 1
+    os.kill(children[0], signal.SIGKILL)
+    _, err = proc.communicate(timeout=hang_guard(3))
+    assert proc.returncode == 1 and "Traceback" not in err, err
+    folder = tmp_path / "out" / "Regulator"
+    report = json.loads((folder / "step.json").read_text())["run"]
+    assert report["status"] == "failed" and "writer" in report["stop_reason"]
+    text = (folder / "step.csv").read_text()
+    assert text.endswith("\n")  # whole rows only: a line cut short is removed
+    rows = np.loadtxt(folder / "step.csv", delimiter=",", skiprows=1, ndmin=2)
+    assert report["csv_rows"] == len(rows) and report["csv_t_end_s"] == rows[-1, 0]
+    assert report["csv_t_end_s"] < report["t_end_s"]  # the steps went further than the file
 
 
 def test_sigkill_leaves_no_process_and_the_next_run_cleans_up(tmp_path, regulator_fmu,
                                                                plant_fmu):
     proc, children = _start_long_run(tmp_path, regulator_fmu, plant_fmu)
     proc.kill()
-    proc.communicate(timeout=60)
-    deadline = time.time() + 10
+    proc.communicate(timeout=hang_guard(3))
+    deadline = time.time() + hang_guard(0.5)
     while time.time() < deadline and any(_alive(c) for c in children):
         time.sleep(0.1)
     assert not [c for c in children if _alive(c)], "the writer child outlived its parent"
@@ -100,7 +124,7 @@ def test_sigkill_leaves_no_process_and_the_next_run_cleans_up(tmp_path, regulato
     assert list((tmp_path / "out" / "Regulator").glob(".part-*"))
     # A pipe reader sees the end of the output: nothing holds the pipe's write end.
     again = subprocess.run(_run_cmd(tmp_path, regulator_fmu, plant_fmu, "--duration", "0.1"),
-                           capture_output=True, text=True, env=_env(tmp_path), timeout=120)
+                           capture_output=True, text=True, env=_env(tmp_path), timeout=hang_guard(6))
     assert again.returncode == 0, again.stderr
     assert not list((tmp_path / "tmp").iterdir())
     assert not list((tmp_path / "out" / "Regulator").glob(".part-*"))
@@ -113,35 +137,35 @@ def test_a_killed_run_piped_to_a_reader_lets_the_reader_finish(tmp_path, regulat
                                  "echo $!; wait"], stdout=subprocess.PIPE, text=True,
                                 env=_env(tmp_path), start_new_session=True)
     staged = tmp_path / "out" / "Regulator"
-    deadline = time.time() + 120
+    deadline = time.time() + hang_guard(6)
     while time.time() < deadline and not list(staged.glob(".part-*-step.csv")):
         time.sleep(0.1)
     pid = int(next(staged.glob(".part-*-step.csv")).name.split("-")[1])
     os.kill(pid, signal.SIGKILL)
-    pipeline.communicate(timeout=30)  # cat ends: no orphan holds its input
+    pipeline.communicate(timeout=hang_guard(1.5))  # cat ends: no orphan holds its input
     assert pipeline.returncode is not None
 
 
 def test_a_second_run_into_a_busy_folder_is_refused_at_once(tmp_path, regulator_fmu, plant_fmu):
     proc, _ = _start_long_run(tmp_path, regulator_fmu, plant_fmu)
     try:
-        t0 = time.time()
         second = subprocess.run(_run_cmd(tmp_path, regulator_fmu, plant_fmu, "--duration", "1"),
-                                capture_output=True, text=True, env=_env(tmp_path), timeout=120)
+                                capture_output=True, text=True, env=_env(tmp_path), timeout=hang_guard(6))
         assert second.returncode == 2, second.stderr
         assert f"in use by process {proc.pid}" in second.stderr
-        assert second.stderr.count("\n") == 1 and time.time() - t0 < 30
+        # At once: while the first run (3000 s simulated) still runs, not after it.
+        assert second.stderr.count("\n") == 1 and proc.poll() is None
         # Another controller writes its own folder beside it, concurrently.
         other = subprocess.run(
             [sys.executable, "-m", "cosim", "run", "--scenario", "step", "--no-plot",
              "--duration", "1", "--out", str(tmp_path / "out"), "--plant", str(plant_fmu),
              "--regulator", str(regulator_fmu.parent / "PidRegulator.fmu")],
-            capture_output=True, text=True, env=_env(tmp_path), timeout=120)
+            capture_output=True, text=True, env=_env(tmp_path), timeout=hang_guard(6))
         assert other.returncode == 0, other.stderr
         assert (tmp_path / "out" / "PidRegulator" / "step.csv").is_file()
     finally:
         proc.send_signal(signal.SIGTERM)
-        proc.communicate(timeout=60)
+        proc.communicate(timeout=hang_guard(3))
 
 
 def test_a_failed_run_replaces_every_file_of_the_earlier_one(tmp_path, regulator_fmu, plant_fmu):
@@ -152,14 +176,16 @@ def test_a_failed_run_replaces_every_file_of_the_earlier_one(tmp_path, regulator
     assert first.returncode == 0, first.stderr
     folder = tmp_path / "out" / "Regulator"
     assert (folder / "step.png").is_file()
-    failed = subprocess.run([*base, "--no-plot", "--set", "plant.F_break=300"],
+    failed = subprocess.run([*base, "--no-plot", "--set", "plant.F_break=1962"],
                             capture_output=True, text=True, env=_env(tmp_path))
     assert failed.returncode == 1 and "tether overload" in failed.stderr
     assert not (folder / "step.png").exists()  # the earlier run's figure went with it
     report = json.loads((folder / "step.json").read_text())
     assert report["run"]["status"] == "failed" and "tether overload" in report["run"]["stop_reason"]
     rows = np.loadtxt(folder / "step.csv", delimiter=",", skiprows=1)
-    assert rows[-1, 0] == pytest.approx(report["run"]["t_end_s"])
+    # The CSV keeps a row every 10 ms up to the failure; the JSON says where it ends.
+    assert rows[-1, 0] == pytest.approx(report["run"]["csv_t_end_s"])
+    assert 0.0 <= report["run"]["t_end_s"] - rows[-1, 0] < 0.01
 
 
 def test_the_record_names_the_fmu_that_ran(tmp_path, fmu_dir):
@@ -190,7 +216,7 @@ def _one_line(out, code, *needles):
 
 def _cosim(*args, **kw):
     return subprocess.run([sys.executable, "-m", "cosim", *args], capture_output=True, text=True,
-                          timeout=300, **kw)
+                          timeout=hang_guard(15), **kw)
 
 
 @pytest.mark.parametrize(("extra", "needle"), [
@@ -202,7 +228,8 @@ def _cosim(*args, **kw):
     (["--set", "plant.y0=5"], "plant.y0 = 5.0 m is invalid: valid is [-inf, 0]"),
     (["--set", "plant.dt_int=1e-10"], "plant.dt_int = 1e-10 s is invalid: valid is [1e-05, 1]"),
     (["--duration", "1e12"], "too many"),
-    (["--dt", "1e-9"], "too many"),
+    (["--dt", "1e-9"], "--dt 1e-09 s is invalid: valid are whole multiples of the regulator"),
+    (["--duration", "1e7"], "too many"),
     (["--set", "regulator.k=-3"], "parameter k = -3.0"),
 ])
 def test_bad_options_are_refused_before_anything_is_written(tmp_path, fmu_dir, extra, needle):
@@ -272,7 +299,24 @@ def test_a_full_disk_keeps_what_was_written_and_says_so(tmp_path, regulator_fmu,
               + " ".join(_run_cmd(tmp_path, regulator_fmu, plant_fmu, "--duration", "20",
                                   out=disk)))
     out = subprocess.run(["unshare", "-m", "bash", "-c", f"{script}; echo exit=$?; ls -a {disk}/*"],
-                         capture_output=True, text=True, timeout=300)
+                         capture_output=True, text=True, timeout=hang_guard(15))
     assert "exit=1" in out.stdout, out.stdout + out.stderr
     assert "No space left on device" in out.stderr and "Traceback" not in out.stderr
     assert out.stderr.count("error:") == 1, out.stderr
+
+
+def test_a_command_removes_its_own_temporary_folders_and_only_those(tmp_path):
+    """What a command does last: this process's cosim_<pid>_* folders go, but those that
+    were there before it (kept by a process that embeds the command) and those of other
+    processes stay."""
+    from cosim.fmi.instance import own_folders, remove_own_folders
+
+    pid = os.getpid()
+    before, made = tmp_path / f"cosim_{pid}_held_x", tmp_path / f"cosim_{pid}_orphan_y"
+    other = tmp_path / f"cosim_{pid + 1}_other_z"
+    for d in (before, made, other):
+        d.mkdir()
+    keep = {before}
+    assert own_folders(tmp_path) == {before, made}
+    remove_own_folders(keep, tmp_path)
+    assert before.is_dir() and other.is_dir() and not made.exists()

@@ -11,6 +11,7 @@ from dataclasses import asdict
 from pathlib import Path
 
 import pytest
+from patience import hang_guard
 
 from plant import tether_cache
 from plant.tether import TetherConfig, TetherTable
@@ -122,7 +123,7 @@ def test_concurrent_processes_building_one_entry(cache):
     env = os.environ | {"ROV_LFM_CACHE_DIR": str(cache.parent)}
     procs = [subprocess.Popen([sys.executable, "-c", code], cwd=ROOT, env=env,
                               stdout=subprocess.PIPE, text=True) for _ in range(4)]
-    outs = [p.communicate(timeout=120)[0].strip() for p in procs]
+    outs = [p.communicate(timeout=hang_guard(6))[0].strip() for p in procs]
     assert [p.returncode for p in procs] == [0] * 4 and len(set(outs)) == 1
     assert [p.name for p in cache.iterdir()] == [entry_path(CFG, cache).name]
     _same(load(CFG, cache), TetherTable.build(CFG))

@@ -8,6 +8,7 @@ are the issue's 3 % at rest or derived below.
 
 from __future__ import annotations
 
+import math
 import os
 import subprocess
 import sys
@@ -15,6 +16,7 @@ import textwrap
 
 import pytest
 from fmpy_driver import open_slave
+from patience import hang_guard
 
 from cosim.study.tether_validation import line, rest_force, speed_coefficient
 from paramspec import ParameterError
@@ -64,14 +66,15 @@ def test_the_force_depends_on_the_vertical_speed(towed, state_cache):
 
 
 def test_a_run_that_starts_at_rest_stays_at_rest(state_cache, tmp_path, monkeypatch):
-    """The default plant on the dynamic tether, u = 0: the settled line and the ballast
-    trimmed on it hold the ROV; after 5 s it has moved less than 1 mm (measured 3e-5 m).
-    MoorDyn's input folder is gone once the line exists."""
+    """The default plant on the dynamic tether, on its trim thrust: the settled line and
+    the ballast trimmed on it hold the ROV; after 5 s it has moved less than 1 mm
+    (measured 3e-5 m). MoorDyn's input folder is gone once the line exists."""
     import tempfile
 
     monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
     model = RovModel(RovParameters(tether_model=1))
     assert list(tmp_path.iterdir()) == []
+    model.set_input(model.control_for(model.params.trim_thrust))
     assert abs(model.a) < 1e-9
     for k in range(5000):
         model.advance(k * 1e-3, 1e-3)
@@ -84,7 +87,7 @@ def test_a_run_that_starts_at_rest_stays_at_rest(state_cache, tmp_path, monkeypa
      r"tether_dt = 0.001 s is invalid: valid is \(0, 0.0002837\]"),
     ({"tether_model": 1, "tether_EA": 1e8},
      r"tether_dt = 0.00025 s is invalid: valid is \(0, 2.837e-05\]"),
-    ({"tether_model": 2}, r"tether_model = 2 is invalid: valid is one of \{0, 1\}"),
+    ({"tether_model": 3}, r"tether_model = 3 is invalid: valid is one of \{0, 1, 2\}"),
 ])
 def test_settings_moordyn_cannot_run_are_refused(params, match):
     with pytest.raises(ParameterError, match=match):
@@ -120,9 +123,11 @@ def test_the_fmu_refuses_bad_settings_when_initialization_ends(plant_fmu):
 
 def test_the_fmu_runs_the_dynamic_tether(plant_fmu):
     """Through fmpy: the settled line at rest gives the model's force; 2 s later the ROV,
-    at u = 0, is still where it started."""
+    on its trim thrust, is still where it started."""
+    hover = RovModel().control_for(40.0)
     with open_slave(plant_fmu, parameters={"tether_model": 1}) as (s, vr):
         assert s.getReal([vr["F_c"]])[0] == pytest.approx(257.4, abs=0.5)
+        s.setReal([vr["u"]], [hover])
         for k in range(2000):
             s.doStep(k * 1e-3, 1e-3)
         y, F_c = s.getReal([vr["y"], vr["F_c"]])
@@ -140,7 +145,8 @@ sys.path.insert(0, {tests!r})
 from fmpy_driver import open_slave
 messages = []
 try:
-    with open_slave({fmu!r}, parameters={params!r}, messages=messages) as (s, vr):
+    with open_slave({fmu!r}, parameters={params!r}, messages=messages,
+                    logging_on={logging!r}) as (s, vr):
         s.doStep(0.0, 0.001)
         print("ran", s.getReal([vr["y"]])[0])
 except Exception as exc:
@@ -150,23 +156,110 @@ for m in messages:
 """
 
 
-@pytest.mark.parametrize("model", [0, 1])
-def test_a_broken_moordyn_gives_one_clear_message(plant_fmu, tmp_path, model):
+@pytest.mark.parametrize(("model", "logging"), [(0, False), (0, True), (1, False)])
+def test_a_broken_moordyn_is_said_where_it_matters(plant_fmu, tmp_path, model, logging):
     """A Python whose moordyn does not import (a fake compiled part that fails to load,
-    first on the path): instantiation says so once; tether_model = 0 runs, 1 is refused
-    when initialization ends with the same reason."""
+    first on the path). tether_model = 0 runs with no warning (an informational note,
+    which a host sees only with logging on); 1 is warned of once when it is set and
+    refused when initialization ends, with the reason (before: a warning at every
+    instantiation, whatever the tether)."""
     (tmp_path / "cmoordyn.py").write_text(_BROKEN)
     code = _HOST.format(tests=os.path.dirname(__file__), fmu=str(plant_fmu),
-                        params={"tether_model": model})
+                        params={"tether_model": model}, logging=logging)
     env = dict(os.environ, PYTHONPATH=str(tmp_path))
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         env=env, timeout=120)
+                         env=env, timeout=hang_guard(6))
     lines = out.stdout.splitlines()
-    said = [ln for ln in lines if "needs the moordyn package" in ln]
-    assert said and "libmoordyn.so.2: cannot open shared object file" in said[0], out
+    logs = [ln for ln in lines if ln.startswith("log ")]
+    notes = [ln for ln in logs if "moordyn is not importable in this Python" in ln]
     if model == 0:
-        assert len(said) == 1 and any(ln.startswith("ran -10") for ln in lines), out
+        assert any(ln.startswith("ran -10") for ln in lines), out
+        assert not [ln for ln in logs if not ln.startswith("log 0")], logs  # no warning
+        assert len(notes) == (1 if logging else 0), logs
     else:
         assert "failed FMICallException" in lines, out.stdout
-        errors = [ln for ln in said if ln.startswith("log 3")]
+        warned = [ln for ln in logs if ln.startswith("log 1 tether_model = 1 set, but")]
+        errors = [ln for ln in logs if ln.startswith("log 3") and "needs the moordyn" in ln]
+        assert len(warned) == 1 and "libmoordyn.so.2: cannot open" in warned[0], logs
         assert errors, textwrap.indent(out.stdout, "  ")
+
+
+class _PrescribedLine:
+    """A line whose force on the ROV is a known history ``F(t) = F0 + rate t`` (N, up):
+    what the plant's coupling does with the line's forces, apart from MoorDyn."""
+
+    def __init__(self, F0: float, rate: float) -> None:
+        self.F0, self.rate, self.t = F0, rate, 0.0
+        self.F_c, self.T_max = F0, 0.0
+
+    def advance(self, H: float, depth: float, v: float) -> float:
+        self.t += H
+        self.F_c = self.F0 + self.rate * self.t
+        return self.F_c
+
+    def set_flow(self, U: float) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+
+@pytest.mark.parametrize("substeps", [1, 4])
+def test_a_step_takes_the_impulse_of_the_line_force_over_the_step(substeps):
+    """The documented scheme: the sub-steps of a 1 ms step take the mean of the line's
+    forces at the step's two ends, which is the step's exact impulse for a force linear
+    in time. By hand: two plants from the same state, one under ``F0`` and one under
+    ``F0 + r t``, differ after one step H in speed by the ramp's impulse over the mass,
+    ``r H^2 / (2 m)``; the force of either end alone gives 0 or twice that. What else
+    differs between the two runs is the speed terms' response to that speed difference,
+    of relative size ``H |da/dv|`` (< 1e-3 here), the tolerance."""
+    H, rate = 1e-3, 2.0e5  # s, N/s
+    p = RovParameters(dt_int=H / substeps)
+    dv = []
+    for r in (0.0, rate):
+        model = RovModel(p)
+        F0 = model.F_c
+        model._dyn = _PrescribedLine(F0, r)  # the coupling under test, a known force
+        model.set_input(0.3)
+        model.advance(0.0, H)
+        dv.append(model.v)
+    expected = rate * H**2 / (2.0 * p.m)
+    assert dv[1] - dv[0] == pytest.approx(expected, rel=1e-3)
+
+
+@pytest.mark.parametrize(("towed", "bound"), [(True, 2.0), (False, 8.0)],
+                         ids=["towed", "held"])
+def test_the_line_force_over_a_prescribed_motion_holds_at_a_finer_step(towed, bound,
+                                                                       state_cache):
+    """The ROV end heaves 0.2 m at 0.5 Hz about 10 m for 2 s; the line advanced in 1 ms
+    steps against the same motion in 0.1 ms steps, its force compared at every 1 ms.
+    Regression guard: measured 0.51 N towed and 2.64 N held (the slack line's
+    sensitivity to MoorDyn's own step) over force swings of 152 and 126 N; an end driven
+    at the wrong speed gives 40 and 217 N."""
+    p = RovParameters(towed=towed)
+    forces = {}
+    for H, n in ((1e-3, 1), (1e-4, 10)):
+        d = line(p, 10.0, state_cache)
+        try:
+            out = []
+            for k in range(2000):
+                for j in range(n):
+                    w, t = math.pi, (k * n + j) * H
+                    d.advance(H, 10.0 + 0.2 * math.sin(w * t), -0.2 * w * math.cos(w * t))
+                out.append(d.F_c)
+        finally:
+            d.close()
+        forces[n] = out
+    assert max(abs(a - b) for a, b in zip(forces[1], forces[10], strict=True)) < bound
+
+
+def test_a_zero_step_is_refused_by_the_line_itself():
+    """The line's own check, for callers that build its configuration directly (the
+    plant's parameter check refuses 0 before): the interval is open at 0."""
+    from dataclasses import replace
+
+    from plant.tether_dynamic import check
+
+    cfg = replace(RovParameters().dynamic_tether(), dt=0.0)
+    with pytest.raises(ParameterError, match=r"tether_dt = 0.0 s is invalid: valid is \(0, "):
+        check(cfg)

@@ -51,21 +51,26 @@ def test_towed_forces_at_the_paper_s_depths():
         assert table.offset(depth) == pytest.approx(x, abs=1e-3)
 
 
-def test_the_default_rov_hangs_at_rest_at_its_trim_depth():
-    """A real equilibrium: with no thrust the towed, ballasted ROV stays where it starts
-    (its ballast is the tether's pull there, so the net force is zero to rounding)."""
+def test_the_default_rov_hovers_at_its_trim_depth_on_the_trim_thrust():
+    """A real equilibrium: on its 40 N of trim thrust the towed, ballasted ROV stays where
+    it starts (its ballast is minus the tether's pull there and the trim thrust, so the
+    net force is zero to rounding); with no thrust it sinks at 40 N / 100 kg."""
     model = RovModel()
-    assert model.ballast == pytest.approx(-tether_table(model.params.tether(2.5)).force(10.0),
-                                          rel=1e-15)
+    pull = tether_table(model.params.tether(2.5)).force(10.0)
+    assert model.ballast == pytest.approx(-pull - 40.0, rel=1e-15)
+    assert model.a == pytest.approx(-0.4, rel=1e-12)  # u = 0
+    u = model.control_for(40.0)
+    assert model.thruster_force(u) == pytest.approx(40.0, rel=1e-13)
+    model.set_input(u)
     assert abs(model.a) < 1e-12
     for k in range(10_000):
         model.advance(k * 1e-3, 1e-3)
     assert model.y == pytest.approx(-10.0, abs=1e-9) and abs(model.v) < 1e-9
 
 
-def test_the_held_configuration_is_the_one_before_issue_13():
+def test_the_held_configuration_has_no_ballast():
     """towed = false: x_c = 45 m, no ballast, the tether's 41.5 N at 10 m pulls the ROV
-    up from rest (the configuration the paper's figures were compared with)."""
+    up from rest (the paper's configuration)."""
     model = RovModel(RovParameters(towed=False))
     assert model.ballast == 0.0
     assert model.F_c == pytest.approx(41.48, abs=0.01)

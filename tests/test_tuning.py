@@ -88,12 +88,17 @@ def test_cli_tune_plant():
     assert out.returncode == 0, out.stderr
     js = json.loads(out.stdout)
     # Regression guard on the README's and docs/model.md's numbers, as printed there:
-    # alpha_2 in [0.288, 2.687] s^2/m over the 88.9 % of the paper's domain where the
-    # thrust follows the command, k in [67.2, 2876] 1/m, k = 67.2, h = 30.6 1/s.
-    assert f"{js['alpha2_min']:.3f}" == "0.288" and f"{js['alpha2_max']:.3f}" == "2.687"
-    assert f"{js['k_min']:.3g}" == "67.2" and f"{js['k_max']:.4g}" == "2876"
-    assert f"{js['k']:.3g}" == "67.2" and f"{js['h']:.3g}" == "30.6"
-    assert f"{js['excluded']:.3f}" == "0.111"
+    # alpha_2 in [0.276, 1.484] s^2/m on the continuum of the paper's domain, through the
+    # thrust-linearised drive, where the thrust follows the command (94.0 % of the grid),
+    # k in [37.1, 2764] 1/m, k = 37.1, h = 23.2 1/s; the smallest alpha_2 at u = 0.1,
+    # v = -1 m/s, the largest at u = -0.1, v = -0.406 m/s (where the thrust stops
+    # following the command).
+    assert f"{js['alpha2_min']:.3f}" == "0.276" and f"{js['alpha2_max']:.3f}" == "1.484"
+    assert f"{js['k_min']:.3g}" == "37.1" and f"{js['k_max']:.4g}" == "2764"
+    assert f"{js['k']:.3g}" == "37.1" and f"{js['h']:.3g}" == "23.2"
+    assert f"{js['excluded']:.3f}" == "0.060"
+    assert js["alpha2_min_at"] == pytest.approx([0.1, -1.0], abs=1e-9)
+    assert js["alpha2_max_at"] == pytest.approx([-0.1, -0.4063], abs=1e-4)
     # Criteria (13), (14) by hand from the printed alpha_2 range (T_r = 2 s, c = n = 10,
     # T_delta = 1 ms, zeta = 1): k_min = c^2 max/T_r^2, k_max = min/(n T_delta)^2,
     # h = 2 zeta sqrt(k / min).
@@ -102,6 +107,96 @@ def test_cli_tune_plant():
     assert js["k_max"] == pytest.approx(a_lo / 1e-4, rel=1e-12)
     assert js["h"] == pytest.approx(2 * (js["k"] / a_lo) ** 0.5, rel=1e-12)
     assert js["sigma"] == 1.0
+    text = _cli("tune", "--plant", "--plant-preset", "paper")
+    assert "alpha2 in [0.2764, 1.484] s^2/m" in text.stdout and "k = 37.1 1/m" in text.stdout
+
+
+#: A map d y''/d u whose extremes over u in [0.1, 1], v in [-1, 1] are known in closed
+#: form: a paraboloid with its top inside the box, off every grid point, and the domain
+#: cut by a disk around the far corner (as the overrun propeller cuts ours), so that its
+#: lowest value is where the disk's edge meets the box's edge v = -1.
+_TOP = (0.237, 0.213)
+_CUT = math.sqrt(0.1)  # radius of the disk around (1, -1) left out
+
+
+def _paraboloid(u: float, v: float) -> float:
+    return 4.0 - 1.5 * ((u - _TOP[0]) ** 2 + (v - _TOP[1]) ** 2)
+
+
+def _outside_the_cut(u: float, v: float) -> bool:
+    return (u - 1.0) ** 2 + (v + 1.0) ** 2 > _CUT**2
+
+
+def test_the_continuum_extremes_of_a_map_known_in_closed_form():
+    """Its largest d y''/d u is 4 at the top (alpha_2 = 0.25); the smallest on the box's
+    edge v = -1 where the cut begins, u = 1 - sqrt(0.1), the farthest point of the domain
+    from the top (farther than the corner (0.1, -1)). The grid alone misses both (it is a
+    bound, not the answer)."""
+    from regulator.tuning import Domain, alpha2_over
+
+    found = alpha2_over(_paraboloid, Domain(((0.1, 1.0),), (-1.0, 1.0)), _outside_the_cut)
+    u_low = 1.0 - _CUT
+    assert found.smallest == pytest.approx(0.25, rel=1e-12)
+    assert found.at_smallest == pytest.approx(_TOP, abs=1e-5)
+    assert found.largest == pytest.approx(1.0 / _paraboloid(u_low, -1.0), rel=1e-10)
+    assert found.at_largest == pytest.approx((u_low, -1.0), abs=1e-9)
+    assert found.grid_smallest > found.smallest * (1 + 1e-5)  # measured 6.7e-5 above
+    assert found.grid_largest < found.largest * (1 - 1e-3)  # measured 3.4e-3 below
+    assert 0.0 < found.excluded < 0.1
+
+
+def test_a_map_of_negative_sign_keeps_it_and_a_sign_change_is_refused():
+    from regulator.tuning import alpha2_over
+
+    found = alpha2_over(lambda u, v: -_paraboloid(abs(u), v))  # the paper's domain
+    assert found.smallest == pytest.approx(-0.25, rel=1e-12) and found.largest < 0.0
+    assert tune_from_map(lambda u, v: -_paraboloid(abs(u), v)).sigma == -1.0
+    with pytest.raises(InfeasibleTuningError, match="changes sign"):
+        alpha2_over(lambda u, v: u)
+
+
+@pytest.mark.parametrize("drive", [0, 1])
+def test_the_plants_extremes_agree_with_a_dense_independent_search(drive):
+    """The plant's d y''/d u (both drives) against a search that shares nothing with the
+    optimiser: a 201 x 201 grid per box, then around its six best points three levels of
+    21 x 21 grids, each a tenth of the last's spacing (to 1e-5 of the domain), where the
+    thrust follows the command. 1e-3 relative (measured: 3e-5 and 2e-11)."""
+    from plant.rov import RovModel, RovParameters
+    from regulator.tuning import alpha2_over
+
+    model = RovModel(RovParameters(drive=drive))
+    found = alpha2_over(model.dydu, where=model.thrust_follows)
+    dense = _dense_extremes(model.dydu, model.thrust_follows)
+    assert found.smallest == pytest.approx(dense[0], rel=1e-3)
+    assert found.largest == pytest.approx(dense[1], rel=1e-3)
+
+
+def _dense_extremes(dydu, where, n: int = 201, keep: int = 6, levels: int = 3):
+    """(min, max) alpha_2 by nested grids over the paper's domain."""
+    result = []
+    for largest_g in (True, False):
+        best = []
+        for lo, hi in ((-1.0, -0.1), (0.1, 1.0)):
+            hu, hv = (hi - lo) / (n - 1), 2.0 / (n - 1)
+            cells = [(abs(dydu(lo + i * hu, -1.0 + j * hv)), lo + i * hu, -1.0 + j * hv)
+                     for i in range(n) for j in range(n) if where(lo + i * hu, -1.0 + j * hv)]
+            cells.sort(reverse=largest_g)
+            cand = cells[:keep]
+            for level in range(1, levels + 1):
+                su, sv = hu / 10 ** (level - 1), hv / 10 ** (level - 1)
+                nxt = []
+                for _, u0, v0 in cand:
+                    for a in range(21):
+                        for b in range(21):
+                            u = min(max(u0 - su + su * a / 10, lo), hi)
+                            v = min(max(v0 - sv + sv * b / 10, -1.0), 1.0)
+                            if where(u, v):
+                                nxt.append((abs(dydu(u, v)), u, v))
+                nxt.sort(reverse=largest_g)
+                cand = nxt[:keep]
+            best.append(cand[0][0])
+        result.append(1.0 / (max(best) if largest_g else min(best)))
+    return tuple(result)
 
 
 def test_every_field_by_hand_with_the_default_criteria():
@@ -116,7 +211,8 @@ def test_every_field_by_hand_with_the_default_criteria():
     assert r.h == pytest.approx(2.0 * math.sqrt(24.8 / 0.22), rel=1e-15)
     assert r.T_u_max == pytest.approx(math.sqrt(0.9904 / 24.8), rel=1e-15)
     assert r.T_u_min == pytest.approx(math.sqrt(0.22 / 24.8), rel=1e-15)
-    assert r.as_dict()["h"] == r.h and len(r.as_dict()) == 15 and r.excluded == 0.0
+    assert r.as_dict()["h"] == r.h and len(r.as_dict()) == 17 and r.excluded == 0.0
+    assert r.alpha2_min_at is None and r.alpha2_max_at is None  # a given range
     z = tune((0.22, 0.9904), zeta=2.0)  # (14) is linear in zeta
     assert z.h == pytest.approx(2.0 * r.h, rel=1e-15)
 

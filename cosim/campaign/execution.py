@@ -18,6 +18,7 @@ from __future__ import annotations
 import atexit
 import hashlib
 import logging
+import math
 import os
 import shutil
 import socket
@@ -73,6 +74,10 @@ class RunTask:
         ``FMU.NAME`` -> value of every varied and derived parameter.
     duration, dt : float
         Simulated time and communication step (s).
+    gains : str
+        How the LFM law's gains are chosen (:mod:`cosim.gains`).
+    plant_preset : str or None
+        The preset the scenario starts from (None: its own).
     """
 
     run_id: str
@@ -82,6 +87,8 @@ class RunTask:
     values: dict[str, float]
     duration: float
     dt: float
+    gains: str = "criterion"
+    plant_preset: str | None = None
 
 
 def make_tasks(spec: CampaignSpec, samples: list[dict[str, float]],
@@ -93,26 +100,33 @@ def make_tasks(spec: CampaignSpec, samples: list[dict[str, float]],
         for i, values in enumerate(samples):
             for controller in spec.controllers:
                 key = {"scenario": scenario, "controller": controller, "values": values,
-                       "duration": spec.duration, "dt": spec.dt, "fmus": guids}
+                       "duration": spec.duration, "dt": spec.dt, "fmus": guids,
+                       "gains": spec.gains, "plant_preset": spec.plant_preset}
                 run_id = content_hash(key, 20)
                 tasks.append(RunTask(run_id, i, scenario, controller, values, spec.duration,
-                                     spec.dt))
+                                     spec.dt, spec.gains, spec.plant_preset))
     return tasks
 
 
 def run_config(task: RunTask) -> RunConfig:
-    """The master's configuration of ``task``: its scenario, its regulator's defining
-    parameters, and the sampled values on top."""
-    from cosim.regulators import REGULATORS
+    """The master's configuration of ``task``: its scenario on its preset, its regulator's
+    defining parameters and gains (chosen for the nominal plant), and the sampled values
+    on top."""
     from cosim.study.scenarios import SCENARIOS
 
     by_fmu: dict[str, dict[str, float]] = {"plant": {}, "regulator": {}, "run": {}}
     for target, value in task.values.items():
         fmu, _, name = target.partition(".")
         by_fmu[fmu][name] = value
-    config = SCENARIOS[task.scenario].config(
-        REGULATORS[task.controller].parameters | by_fmu["regulator"], by_fmu["plant"],
-        duration=task.duration, dt=task.dt)
+    planned = SCENARIOS[task.scenario].run(
+        task.controller, gains=task.gains, preset=task.plant_preset,
+        regulator_overrides=by_fmu["regulator"], duration=task.duration, dt=task.dt)
+    config = replace(planned.config,
+                     plant_parameters=planned.config.plant_parameters | by_fmu["plant"])
+    if "zeta" in by_fmu["run"] and planned.gains is not None:  # h from criterion (14)
+        k = float(config.regulator_parameters["k"])
+        h = 2.0 * by_fmu["run"]["zeta"] * math.sqrt(k / planned.gains.tuning.alpha2_min)
+        config = replace(config, regulator_parameters=config.regulator_parameters | {"h": h})
     if "noise_std" in by_fmu["run"]:
         config = replace(config, noise_std=by_fmu["run"]["noise_std"])
     return config
@@ -181,8 +195,10 @@ def execute(task: RunTask, regulator: FmuBlob, plant: FmuBlob) -> dict[str, Any]
         return _row(task, "failed", str(exc), host=host, wall_time_s=time.perf_counter() - t0)
     m = result.metrics.as_dict()
     m.pop("wall_time_s", None)
+    m.pop("error_window", None)
     ends = m.get("segment_end_errors_m") or []
     m["max_segment_end_error_m"] = max((abs(e) for e in ends), default=None)
+    m["energy_J"] = result.info.energy_J
     completed = result.completed
     return _row(task, "completed" if completed else "failed",
                 None if completed else result.info.stop_reason, **m, host=host,
@@ -203,24 +219,54 @@ class _DieWithParent(WorkerPlugin):
 
 # -- on the client -------------------------------------------------------------------------
 
-def _connect(address: str, timeout_s: float = 20.0):
+def connect(address: str, timeout_s: float = 20.0):
+    """A client of the scheduler at ``address`` (``tcp://host:port`` or ``host:port``),
+    or ConfigError within ``timeout_s`` (s) saying why not.
+
+    Dask's client does not bound everything by its timeout: a server that sends nothing
+    first (an HTTP server waits for a request) held it for minutes, and some bytes that
+    are not Dask's handshake for ever. Dask's own handshake is tried first, under an
+    asyncio deadline that cancels it.
+    """
+    import asyncio
+
     from dask.distributed import Client
+    from distributed.comm import connect
+
+    scheme, sep, location = address.partition("://")
+    if not sep:
+        scheme, location = "tcp", address
+    if scheme != "tcp":
+        raise ConfigError(f"--scheduler {address}: only tcp:// is supported (a scheduler started "
+                          f"with `dask scheduler`); {scheme}:// needs a security configuration "
+                          "that this command does not take")
+    target = f"tcp://{location}"
+    deadline = time.monotonic() + timeout_s
+    why = f"--scheduler {address}: no Dask scheduler answered within {timeout_s:g} s"
+
+    async def handshake() -> None:
+        comm = await connect(target, timeout=timeout_s)
+        await comm.close()
 
     try:
-        return Client(address, timeout=f"{timeout_s:g}s")
-    except (OSError, TimeoutError, ValueError) as exc:
-        raise ConfigError(f"--scheduler {address}: cannot connect within {timeout_s:g} s "
-                          f"({exc})") from None
+        asyncio.run(asyncio.wait_for(handshake(), timeout_s))
+        return Client(target, timeout=f"{max(deadline - time.monotonic(), 1.0):.3g}s")
+    except TimeoutError:
+        raise ConfigError(f"{why} (no handshake: another kind of server, or none)") from None
+    except Exception as exc:  # Dask's failures have many types (OSError, MemoryError...)
+        raise ConfigError(f"{why} ({type(exc).__name__}: {exc})") from None
 
 
 def run_tasks(tasks: list[RunTask], regulator_blobs: dict[str, FmuBlob], plant: FmuBlob,
               on_result: Callable[[RunTask, dict[str, Any]], None], *,
-              workers: int | None = None, scheduler: str | None = None,
+              workers: int | None = None, client: Any = None,
               should_stop: Callable[[], bool] = lambda: False) -> dict[str, Any]:
     """Run ``tasks`` on Dask and hand each row to ``on_result`` as it arrives.
 
-    ``regulator_blobs`` maps a controller's FMU name to its bytes. Returns what the
-    execution measured: workers, wall time of the runs' part (s), rows, worker deaths.
+    ``regulator_blobs`` maps a controller's FMU name to its bytes; ``client`` is a
+    client of a running scheduler (:func:`connect`), else a local cluster of
+    ``workers`` processes is started. Returns what the execution measured: workers,
+    wall time of the runs' part (s), rows, worker deaths.
     """
     import dask
     from dask.distributed import LocalCluster, as_completed
@@ -229,9 +275,7 @@ def run_tasks(tasks: list[RunTask], regulator_blobs: dict[str, FmuBlob], plant: 
     info: dict[str, Any] = {"rows": 0, "killed": 0}
     with ExitStack() as stack:
         stack.enter_context(dask.config.set({"distributed.scheduler.allowed-failures": 1}))
-        if scheduler is not None:
-            client = stack.enter_context(_connect(scheduler))
-        else:
+        if client is None:
             from dask.distributed import Client
 
             n = workers or os.cpu_count() or 1

@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["METRICS_REPORTED", "PERCENTILES", "summarize", "write_report"]
+__all__ = ["METRICS_REPORTED", "PERCENTILES", "PROBABILITIES", "summarize", "write_report"]
 
 #: Metric -> (label, unit) of the report's tables and figures.
 METRICS_REPORTED = {
@@ -29,8 +29,18 @@ METRICS_REPORTED = {
     "saturation_fraction": ("time saturated", "1"),
 }
 PERCENTILES = (5, 50, 95)
-#: "Stays within 5 cm": the largest error at the end of a half-period of the step task.
-END_ERROR_SPEC_M = 0.05
+#: "Within 5 cm" and "within 1 cm": the largest error at the end of a half-period of a
+#: step task; "RMS within 2 cm": the RMS error after the transients (of the first lobe on
+#: the harmonic task). Each probability is null where its metric is undefined for every
+#: run of the group (no half-periods on the harmonic task).
+END_ERROR_SPECS_M = (0.05, 0.01)
+RMS_SPEC_M = 0.02
+#: The probabilities of the report: key -> (metric, bound in m, column title).
+PROBABILITIES = {
+    "p_end_error_within_5cm": ("max_segment_end_error_m", 0.05, "P(within 5 cm)"),
+    "p_end_error_within_1cm": ("max_segment_end_error_m", 0.01, "P(within 1 cm)"),
+    "p_rms_within_2cm": ("rms_error_m", RMS_SPEC_M, "P(RMS <= 2 cm)"),
+}
 
 
 def _values(rows: list[dict], metric: str) -> np.ndarray:
@@ -46,6 +56,14 @@ def _meets(r: dict, spec_overshoot: float, spec_settling: float) -> bool:
     return (r["status"] == "completed" and r.get("overshoot_m") is not None
             and r["overshoot_m"] <= spec_overshoot
             and r.get("settling_time_s") is not None and r["settling_time_s"] <= spec_settling)
+
+
+def _has_half_periods(scenario: str) -> bool:
+    """Whether the scenario's task is the step task (its jumps end half-periods)."""
+    from cosim.study.scenarios import SCENARIOS
+
+    sc = SCENARIOS.get(scenario)
+    return sc is None or sc.task.kind == "step"
 
 
 def summarize(rows: list[dict], parameters: tuple[str, ...], spec_overshoot: float,
@@ -64,9 +82,15 @@ def summarize(rows: list[dict], parameters: tuple[str, ...], spec_overshoot: flo
             g: dict[str, Any] = {"runs": len(rs), "completed": len(done),
                                  "failed": len(rs) - len(done)}
             g["p_spec"] = sum(_meets(r, spec_overshoot, spec_settling) for r in rs) / len(rs)
-            g["p_end_error_within_5cm"] = sum(
-                r["status"] == "completed" and r.get("max_segment_end_error_m") is not None
-                and r["max_segment_end_error_m"] <= END_ERROR_SPEC_M for r in rs) / len(rs)
+            stepped = _has_half_periods(scenario)
+            for key, (metric, bound, _) in PROBABILITIES.items():
+                # A half-period's end is a step task's: the harmonic task's one "segment"
+                # ends where the run does, at no particular point of the wave.
+                defined = (any(r.get(metric) is not None for r in done)
+                           and (stepped or metric != "max_segment_end_error_m"))
+                g[key] = (sum(r["status"] == "completed" and r.get(metric) is not None
+                              and r[metric] <= bound for r in rs) / len(rs)
+                          if defined else None)
             g["percentiles"], g["spearman"] = {}, {}
             for metric in METRICS_REPORTED:
                 x = _values(done, metric)
@@ -86,7 +110,8 @@ def summarize(rows: list[dict], parameters: tuple[str, ...], spec_overshoot: flo
                     g["spearman"][metric][p] = None if rho is None or math.isnan(rho) else rho
             groups[scenario][controller] = g
     return {"spec_overshoot_m": spec_overshoot, "spec_settling_s": spec_settling,
-            "end_error_spec_m": END_ERROR_SPEC_M, "groups": groups}
+            "end_error_specs_m": list(END_ERROR_SPECS_M), "rms_spec_m": RMS_SPEC_M,
+            "groups": groups}
 
 
 def _cell(x: float | None, digits: int = 3) -> str:
@@ -100,31 +125,36 @@ def _cell(x: float | None, digits: int = 3) -> str:
 def _markdown(summary: dict[str, Any], spec: dict, parameters: tuple[str, ...],
               figures: list[str]) -> str:
     lines = [f"# Campaign {spec.get('campaign_id', '')}", "",
+             *(line for w in summary.get("warnings", ()) for line in (f"**Warning:** {w}", "")),
              f"{spec['samples']} samples ({spec['design']}, seed {spec['seed']}) of "
              + (", ".join(f"`{v}`" for v in spec["vary"]) or "nothing")
              + (" (derived: " + ", ".join(f"`{d}`" for d in spec["derive"]) + ")"
                 if spec["derive"] else "")
              + f"; {spec['duration']:g} s per run at dt = {spec['dt']:g} s.", "",
              f"Spec: overshoot <= {summary['spec_overshoot_m']:g} m and settling <= "
-             f"{summary['spec_settling_s']:g} s; \"within 5 cm\": the largest error at the "
-             "end of a half-period <= 0.05 m. Percentiles (5 / 50 / 95) over the completed "
-             "runs; failed runs count against both probabilities. The energy drawn is not "
-             "reported.", ""]
+             f"{summary['spec_settling_s']:g} s; \"within 5 cm\" and \"within 1 cm\": the "
+             "largest error at the end of a half-period of a step task; \"RMS <= 2 cm\": the "
+             "RMS error after the transients (the first lobe of the harmonic task). "
+             "Percentiles (5 / 50 / 95) over the completed runs; failed runs count against "
+             "every probability; n/a where the metric is undefined (no half-periods on the "
+             "harmonic task). The energy drawn is not reported.", ""]
+    titles = [title for _, _, title in PROBABILITIES.values()]
     for scenario, by_ctrl in summary["groups"].items():
         lines += [f"## {scenario}", "",
-                  "| regulator | runs | failed | P(spec) | P(within 5 cm) | "
+                  "| regulator | runs | failed | P(spec) | " + " | ".join(titles) + " | "
                   + " | ".join(f"{METRICS_REPORTED[m][0]} ({METRICS_REPORTED[m][1]})"
                                for m in METRICS_REPORTED) + " |",
-                  "| --- | ---: | ---: | ---: | ---: | " + " | ".join("---:" for _ in METRICS_REPORTED)
-                  + " |"]
+                  "| --- | ---: | ---: | ---: | " + " | ".join("---:" for _ in titles) + " | "
+                  + " | ".join("---:" for _ in METRICS_REPORTED) + " |"]
         for ctrl, g in by_ctrl.items():
             cells = []
             for m in METRICS_REPORTED:
                 p = g["percentiles"][m]
                 cells.append("n/a" if p is None else
                              " / ".join(_cell(p[f"p{q}"]) for q in PERCENTILES))
+            chances = ["n/a" if g[key] is None else f"{g[key]:.2f}" for key in PROBABILITIES]
             lines.append(f"| {ctrl} | {g['runs']} | {g['failed']} | {g['p_spec']:.2f} | "
-                         f"{g['p_end_error_within_5cm']:.2f} | " + " | ".join(cells) + " |")
+                         + " | ".join(chances) + " | " + " | ".join(cells) + " |")
         if parameters:
             lines += ["", "Sensitivity (Spearman rank correlation with each varied parameter; "
                           "ranked by the largest |rho| over the metrics):", "",
@@ -219,10 +249,14 @@ def _figures(rows: list[dict], parameters: tuple[str, ...], stage) -> list[str]:
     return names
 
 
-def write_report(rows: list[dict], spec: dict, parameters: tuple[str, ...], stage) -> dict:
+def write_report(rows: list[dict], spec: dict, parameters: tuple[str, ...], stage,
+                 warnings: tuple[str, ...] = ()) -> dict:
     """Write ``report.md``, ``report.json`` and the figures ``report.*.png`` through
-    ``stage(name) -> Path`` (the held output folder's staging); returns the summary."""
+    ``stage(name) -> Path`` (the held output folder's staging); returns the summary.
+    ``warnings`` (what the campaign's checks found, e.g. a varied parameter that cannot
+    act within the runs) head the report."""
     summary = summarize(rows, parameters, spec["spec_overshoot"], spec["spec_settling"])
+    summary["warnings"] = list(warnings)
     figures = _figures(rows, parameters, stage) if rows else []
     stage("report.md").write_text(_markdown(summary, spec, parameters, figures))
     stage("report.json").write_text(json.dumps(summary, indent=2) + "\n")

@@ -30,14 +30,23 @@ def design_points(n: int, d: int, design: str, seed: int) -> np.ndarray:
 
 
 def samples(spec: CampaignSpec) -> list[dict[str, float]]:
-    """One dict per sample: every varied and derived parameter (``FMU.NAME``) -> value."""
-    dims = spec.dimensions
-    points = design_points(spec.samples, len(dims), spec.design, spec.seed)
-    out = []
-    for row in points:
-        q = dict(zip((d.target for d in dims), row, strict=True))
-        values = {d.target: float(d.value(q.get(d.target, 0.0))) for d in spec.vary}
+    """One dict per sample: every varied and derived parameter (``FMU.NAME``) -> value.
+    A ``grid`` design gives every combination of the values, the first distribution
+    varying slowest."""
+    if spec.design == "grid":
+        import itertools
+
+        combos = itertools.product(*(d.args for d in spec.vary))
+        rows = [dict(zip((d.target for d in spec.vary), (float(v) for v in c), strict=True))
+                for c in combos]
+    else:
+        dims = spec.dimensions
+        points = design_points(spec.samples, len(dims), spec.design, spec.seed)
+        rows = []
+        for row in points:
+            q = dict(zip((d.target for d in dims), row, strict=True))
+            rows.append({d.target: float(d.value(q.get(d.target, 0.0))) for d in spec.vary})
+    for values in rows:
         for der in spec.derive:
             values[der.target] = der.factor * values[der.source]
-        out.append(values)
-    return out
+    return rows

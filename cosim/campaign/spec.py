@@ -8,9 +8,16 @@ Given on the command line or in a TOML file (``campaigns/*.toml``)::
     --vary run.noise_std=fixed:0.02         one value (not a dimension of the design)
     --derive plant.W_payload=3.107*plant.m_payload    a factor times a varied parameter
 
-Targets are ``plant.NAME`` and ``regulator.NAME`` (any FMU parameter) and ``run.noise_std``
-(the measurement noise of the master, m). The names and ranges are checked against the
-FMUs' model descriptions by :func:`check_against`, before anything runs.
+Targets are ``plant.NAME`` and ``regulator.NAME`` (any FMU parameter), ``run.noise_std``
+(the measurement noise of the master, m) and ``run.zeta`` (the LFM law's h from criterion
+(14) at that damping for the run's k: ``h = 2 zeta sqrt(k / min alpha_2)`` of the nominal
+plant). The names and ranges are checked against the FMUs' model descriptions by
+:func:`check_against`, before anything runs; a varied ``regulator.k`` must lie inside
+criterion (13)'s range for the nominal plant unless ``allow_outside_criterion`` says so.
+
+Designs: ``lhs`` (Latin hypercube), ``sobol``, ``random`` (``samples`` points), or
+``grid``: every combination of the distributions' values, which must then all be
+``choice`` or ``fixed`` (``samples`` is the number of combinations).
 """
 
 from __future__ import annotations
@@ -18,6 +25,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import re
 import tomllib
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -40,10 +48,15 @@ __all__ = [
 ]
 
 KINDS = ("uniform", "normal", "choice", "fixed")
-DESIGNS = ("lhs", "sobol", "random")
+DESIGNS = ("lhs", "sobol", "random", "grid")
 #: What a ``--vary`` may name: an FMU's parameter, or the master's measurement noise.
 TARGETS = ("plant", "regulator", "run")
-RUN_PARAMETERS = {"noise_std": ("m", 0.0, None)}  # name -> (unit, min, max)
+RUN_PARAMETERS = {"noise_std": ("m", 0.0, None), "zeta": ("1", 1.0, None)}  # (unit, min, max)
+
+#: Most samples a campaign may have (its design is made in memory at once, and 1e5
+#: runs of the default 100 s take about five days on two cores, at 14 runs a minute).
+SAMPLES_MAX = 100_000
+SPEC_BYTES_MAX = 2**20  # a campaign file is a few hundred bytes
 
 
 @dataclass(frozen=True)
@@ -210,6 +223,14 @@ class CampaignSpec:
         Overshoot a run must not exceed to meet the spec (m).
     spec_settling : float
         Settling time a run must not exceed to meet the spec (s).
+    gains : {"criterion", "paper"}
+        How the LFM law's k and h are chosen (:mod:`cosim.gains`), for the nominal plant
+        of each scenario's preset: the sampled values are what the regulator is not told.
+    plant_preset : str or None
+        The plant preset every scenario starts from (:data:`plant.presets.PRESETS`);
+        None: each scenario's own.
+    allow_outside_criterion : bool
+        Let a varied ``regulator.k`` leave criterion (13)'s range for the nominal plant.
     """
 
     scenarios: tuple[str, ...] = ("step",)
@@ -223,6 +244,9 @@ class CampaignSpec:
     dt: float = 0.001
     spec_overshoot: float = 0.05
     spec_settling: float = 20.0
+    gains: str = "criterion"
+    plant_preset: str | None = None
+    allow_outside_criterion: bool = False
 
     def validate(self) -> None:
         """Raise :class:`ConfigError` naming the first invalid field (FMU names aside:
@@ -238,10 +262,28 @@ class CampaignSpec:
                 raise ConfigError(f"unknown controller {c!r}; valid: {', '.join(REGULATORS)}")
         if not self.scenarios or not self.controllers:
             raise ConfigError("a campaign needs at least one scenario and one controller")
-        if not (isinstance(self.samples, int) and self.samples >= 1):
-            raise ConfigError(f"samples = {self.samples!r} is invalid: valid are integers >= 1")
+        from cosim.gains import GAINS
+        from plant.presets import PRESETS
+
+        if self.gains not in GAINS:
+            raise ConfigError(f"gains {self.gains!r} is invalid: valid are {', '.join(GAINS)}")
+        if self.plant_preset is not None and self.plant_preset not in PRESETS:
+            raise ConfigError(f"plant_preset {self.plant_preset!r} is invalid: valid are "
+                              f"{', '.join(PRESETS)}")
+        if not (isinstance(self.samples, int) and not isinstance(self.samples, bool)
+                and 1 <= self.samples <= SAMPLES_MAX):
+            raise ConfigError(f"samples = {self.samples!r} is invalid: valid are integers in "
+                              f"[1, {SAMPLES_MAX}]")
         if self.design not in DESIGNS:
             raise ConfigError(f"design {self.design!r} is invalid: valid are {', '.join(DESIGNS)}")
+        if self.design == "grid":
+            loose = [d.text() for d in self.vary if d.kind not in ("choice", "fixed")]
+            if loose:
+                raise ConfigError(f"design grid takes choice and fixed distributions only, "
+                                  f"not {', '.join(loose)}")
+            if self.samples != self.grid_size:
+                raise ConfigError(f"samples = {self.samples} is invalid with design grid: "
+                                  f"valid is the number of combinations, {self.grid_size}")
         if not (isinstance(self.seed, int) and self.seed >= 0):
             raise ConfigError(f"seed = {self.seed!r} is invalid: valid are integers >= 0")
         for name in ("duration", "dt", "spec_overshoot", "spec_settling"):
@@ -257,6 +299,14 @@ class CampaignSpec:
                 raise ConfigError(f"--derive {d.text()!r}: {d.source} is not varied")
             if d.target in targets:
                 raise ConfigError(f"--derive {d.text()!r}: {d.target} is varied too")
+
+    @property
+    def grid_size(self) -> int:
+        """Combinations of the distributions' values (a ``grid`` design's samples)."""
+        n = 1
+        for d in self.vary:
+            n *= len(d.args) if d.kind == "choice" else 1
+        return n
 
     @property
     def dimensions(self) -> tuple[Distribution, ...]:
@@ -289,9 +339,19 @@ def load_spec(path: Path) -> dict:
     """The ``[campaign]`` table of a TOML file as keyword arguments of :class:`CampaignSpec`
     (``vary`` and ``derive`` parsed), ConfigError naming the file when it is malformed."""
     try:
-        data = tomllib.loads(Path(path).read_text())
+        if not Path(path).is_file():  # /dev/zero, a FIFO: it would be read for ever
+            raise ConfigError(f"--spec {path}: not a regular file")
+        with open(path, "rb") as fh:
+            raw = fh.read(SPEC_BYTES_MAX + 1)
+        if len(raw) > SPEC_BYTES_MAX:
+            raise ConfigError(f"--spec {path}: larger than {SPEC_BYTES_MAX // 2**20} MiB, not a "
+                              "campaign file")
+        data = tomllib.loads(raw.decode("utf-8"))
     except OSError as exc:
         raise ConfigError(f"--spec {path}: cannot be read: {exc.strerror or exc}") from None
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"--spec {path}: not UTF-8 text ({exc.reason} at byte "
+                          f"{exc.start})") from None
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"--spec {path}: not valid TOML: {exc}") from None
     table = data.get("campaign")
@@ -314,6 +374,30 @@ def load_spec(path: Path) -> dict:
     return out
 
 
+#: An open bound cannot be an FMI ``min`` or ``max`` (both inclusive): our FMUs leave it
+#: out and state the interval in the variable's description ("valid (0, 2]").
+_VALID = re.compile(r"valid ([\[(])(\S+), (\S+?)([\])])")
+
+
+def _declared_range(v) -> tuple[tuple[float | None, float | None], tuple[bool, bool]]:
+    """((lo, hi), (lo open, hi open)) of a model variable: its ``min`` and ``max``, and
+    the bounds its description states where they are tighter (open ones)."""
+    lo = None if v.min is None else float(v.min)
+    hi = None if v.max is None else float(v.max)
+    lo_open = hi_open = False
+    m = _VALID.search(v.description or "")
+    if m:
+        try:
+            d_lo, d_hi = float(m.group(2)), float(m.group(3))
+        except ValueError:
+            return (lo, hi), (False, False)
+        if math.isfinite(d_lo) and (lo is None or d_lo >= lo):
+            lo, lo_open = d_lo, m.group(1) == "("
+        if math.isfinite(d_hi) and (hi is None or d_hi <= hi):
+            hi, hi_open = d_hi, m.group(4) == ")"
+    return (lo, hi), (lo_open, hi_open)
+
+
 def check_against(spec: CampaignSpec, variables: dict[str, dict]) -> list[str]:
     """Check every varied and derived name against the FMUs' parameters.
 
@@ -325,11 +409,13 @@ def check_against(spec: CampaignSpec, variables: dict[str, dict]) -> list[str]:
     """
     warnings = []
     ranges = {f"run.{n}": (lo, hi) for n, (_, lo, hi) in RUN_PARAMETERS.items()}
+    open_ends: dict[str, tuple[bool, bool]] = {}
+    kinds: dict[str, str] = {}
     for fmu in ("plant", "regulator"):
         for name, v in variables.get(fmu, {}).items():
-            lo = None if v.min is None else float(v.min)
-            hi = None if v.max is None else float(v.max)
-            ranges[f"{fmu}.{name}"] = (lo, hi)
+            key = f"{fmu}.{name}"
+            ranges[key], open_ends[key] = _declared_range(v)
+            kinds[key] = v.type
     for target in [d.target for d in spec.vary] + [d.target for d in spec.derive] + \
             [d.source for d in spec.derive]:
         if target not in ranges:
@@ -337,14 +423,29 @@ def check_against(spec: CampaignSpec, variables: dict[str, dict]) -> list[str]:
             valid = sorted(n.partition(".")[2] for n in ranges if n.startswith(fmu + "."))
             raise ConfigError(f"{fmu} has no parameter {target.partition('.')[2]!r}; valid "
                               f"names: {', '.join(valid)}")
+    # An Integer or Boolean parameter takes whole values only: the FMU would run a
+    # rounded one while the results recorded the sampled one.
+    for d in spec.vary:
+        kind = kinds.get(d.target, "Real")
+        if kind != "Real" and not (d.kind in ("choice", "fixed")
+                                   and all(float(a).is_integer() for a in d.args)):
+            raise ConfigError(f"--vary {d.text()}: {d.target} is an {kind} parameter: vary it "
+                              f"over whole values, e.g. {d.target}=choice:"
+                              f"{','.join(str(round(a)) for a in d.args[:2])}")
+    for d in spec.derive:
+        if kinds.get(d.target, "Real") != "Real":
+            raise ConfigError(f"--derive {d.text()}: {d.target} is an {kinds[d.target]} "
+                              "parameter; only a Real one can be a factor times another")
     for d in spec.vary:
         lo, hi = ranges[d.target]
+        lo_open, hi_open = open_ends.get(d.target, (False, False))
         s_lo, s_hi = d.support()
-        below = lo is not None and s_lo < lo
-        above = hi is not None and s_hi > hi
+        below = lo is not None and (s_lo < lo or (lo_open and s_lo <= lo))
+        above = hi is not None and (s_hi > hi or (hi_open and s_hi >= hi))
         if not (below or above):
             continue
-        valid = f"[{'-inf' if lo is None else f'{lo:g}'}, {'inf' if hi is None else f'{hi:g}'}]"
+        valid = (f"{'(' if lo_open or lo is None else '['}{'-inf' if lo is None else f'{lo:g}'}, "
+                 f"{'inf' if hi is None else f'{hi:g}'}{')' if hi_open or hi is None else ']'}")
         if d.kind != "normal":
             raise ConfigError(f"--vary {d.text()}: can give values outside {d.target}'s valid "
                               f"range {valid}")

@@ -17,9 +17,9 @@ import time
 from pathlib import Path
 from typing import Any
 
-from cosim.errors import ConfigError
+from cosim.errors import ConfigError, RovError
 
-__all__ = ["METRICS", "STATUSES", "ResultStore"]
+__all__ = ["METRICS", "STATUSES", "ResultStore", "StoreError"]
 
 #: Metric columns: name -> SQLite type. ``segment_end_errors_m`` is a JSON list.
 METRICS: dict[str, str] = {
@@ -33,6 +33,10 @@ METRICS: dict[str, str] = {
     "last_segment_unfinished": "INTEGER",
     "steps": "INTEGER",
     "samples": "INTEGER",
+    "rms_error_unsaturated_m": "REAL",
+    "u_variation_per_s": "REAL",
+    "u_rate_rms_per_s": "REAL",
+    "energy_J": "REAL",
 }
 STATUSES = ("completed", "failed")
 _FIXED = {"run_id": "TEXT PRIMARY KEY", "campaign_id": "TEXT NOT NULL",
@@ -46,11 +50,32 @@ def _quote(name: str) -> str:
     return '"' + name.replace('"', '""') + '"'
 
 
+class StoreError(RovError, RuntimeError):
+    """The results file cannot be written or read: an I/O failure (a full disk, a
+    read-only file), not bad input. The rows written before it stay in the file."""
+
+
+#: SQLite's result codes (``sqlite3.Error.sqlite_errorname``) for a file that is not a
+#: sound database: the user's file to move away. Any other is the disk's or the system's.
+_DAMAGED = ("SQLITE_NOTADB", "SQLITE_CORRUPT")
+
+
+def _failure(path: Path, exc: sqlite3.Error, doing: str) -> RovError:
+    name = getattr(exc, "sqlite_errorname", "") or ""
+    if name.startswith(_DAMAGED):
+        return ConfigError(f"results file {path} is damaged or not a campaign database "
+                           f"({exc}); move it away or use another --out")
+    return StoreError(f"results file {path}: {doing} failed: {exc}"
+                      + (f" ({name})" if name else ""))
+
+
 class ResultStore:
     """The results file of one campaign, opened for it.
 
     Raises :class:`ConfigError` (naming the file) when it is not a SQLite database, is
-    damaged, or holds another campaign: nothing is overwritten then.
+    damaged, holds another campaign or lacks a column this campaign writes, and
+    :class:`StoreError` when it cannot be created or written (checked here, before any
+    run): nothing is overwritten then.
     """
 
     def __init__(self, path: Path, campaign_id: str, spec: dict, parameters: tuple[str, ...]):
@@ -58,17 +83,23 @@ class ResultStore:
         self.campaign_id = campaign_id
         self.parameters = parameters
         self.columns = (*_FIXED, *parameters, *METRICS, *_TAIL)
+        self._written = 0
         try:
             self._db = sqlite3.connect(self.path, timeout=5.0, isolation_level=None)
             self._db.execute("PRAGMA journal_mode=WAL")
             ok = self._db.execute("PRAGMA quick_check").fetchone()[0]
             if ok != "ok":
-                raise sqlite3.DatabaseError(ok)
+                self.close()
+                raise ConfigError(f"results file {self.path} is damaged ({ok}); move it away "
+                                  "or use another --out")
             self._prepare(spec)
-        except sqlite3.DatabaseError as exc:
+            self._probe_write()
+        except sqlite3.Error as exc:
             self.close()
-            raise ConfigError(f"results file {self.path} is damaged or not a campaign database "
-                              f"({exc}); move it away or use another --out") from None
+            raise _failure(self.path, exc, "opening it") from None
+        except BaseException:
+            self.close()
+            raise
 
     def _prepare(self, spec: dict) -> None:
         db = self._db
@@ -86,6 +117,22 @@ class ResultStore:
         types = {**_FIXED, **{p: "REAL" for p in self.parameters}, **METRICS, **_TAIL}
         db.execute("CREATE TABLE IF NOT EXISTS runs ("
                    + ", ".join(f"{_quote(c)} {types[c]}" for c in self.columns) + ")")
+        have = {r[1] for r in db.execute("PRAGMA table_info(runs)")}
+        missing = [c for c in self.columns if c not in have]
+        if missing:
+            raise ConfigError(f"results file {self.path}: its runs table has no column "
+                              f"{', '.join(missing)} (written by another version); move it "
+                              "away or use another --out")
+
+    def _probe_write(self) -> None:
+        """A write that is rolled back: a read-only file or a full disk shows now, before
+        any run is spent, not at the first row."""
+        db = self._db
+        db.execute("BEGIN IMMEDIATE")
+        try:
+            db.execute("CREATE TABLE _write_probe (x)")
+        finally:
+            db.execute("ROLLBACK")
 
     def done(self) -> set[str]:
         """The run ids that have a row (completed or failed): a resumed campaign skips them."""
@@ -99,8 +146,13 @@ class ResultStore:
         if isinstance(row.get("last_segment_unfinished"), bool):
             row["last_segment_unfinished"] = int(row["last_segment_unfinished"])
         values = [row.get(c) for c in self.columns]
-        self._db.execute(f"INSERT OR REPLACE INTO runs ({', '.join(map(_quote, self.columns))}) "
-                         f"VALUES ({', '.join('?' * len(self.columns))})", values)
+        try:
+            self._db.execute(f"INSERT OR REPLACE INTO runs ({', '.join(map(_quote, self.columns))}) "
+                             f"VALUES ({', '.join('?' * len(self.columns))})", values)
+        except sqlite3.Error as exc:
+            raise _failure(self.path, exc, f"writing a run's row (the {self._written} written "
+                                           "before it are kept)") from None
+        self._written += 1
 
     def rows(self) -> list[dict[str, Any]]:
         """Every row, ordered by scenario, controller and sample."""

@@ -15,7 +15,6 @@ from __future__ import annotations
 import ast
 import hashlib
 import importlib
-import io
 import json
 import os
 import shutil
@@ -32,7 +31,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
+from cosim import stopping
 from cosim.errors import BuildError
+from cosim.fmi.archive import is_whole, publish, zip_bytes
+from cosim.fmi.instance import TEMP_PREFIX, remove_stale_folders
 from paramspec import SlaveSpec, specs
 
 __all__ = [
@@ -51,7 +53,6 @@ SOURCE_HASH_ENTRY = "resources/source_hash.txt"
 REQUIREMENTS_ENTRY = "resources/REQUIREMENTS.txt"
 #: Inside the archive: the GUID, which the FMU's binary compares with the host's.
 GUID_ENTRY = "resources/guid.txt"
-_ZIP_TIME = (1980, 1, 1, 0, 0, 0)
 _GUID_NAMESPACE = uuid.UUID("6f1c2b9e-3a57-4c4e-9d0e-0b7c1f5e2a10")
 
 #: SI base-unit exponents of every unit the FMUs use (FMI 2.0 BaseUnit attributes).
@@ -142,7 +143,10 @@ def source_hash(src: FmuSource) -> str:
 
 
 def fmu_is_current(path: Path, src: FmuSource) -> bool:
-    """Whether ``path`` exists and was built from the current sources."""
+    """Whether ``path`` is a whole archive (every member's CRC checks) built from the
+    current sources."""
+    if not is_whole(path):
+        return False
     try:
         with zipfile.ZipFile(path) as z:
             return z.read(SOURCE_HASH_ENTRY).decode().strip() == source_hash(src)
@@ -179,6 +183,7 @@ def _complete_model_description(xml: bytes, src: FmuSource) -> ET.Element:
     variables = root.find("ModelVariables")
     used_units: set[str] = set()
     outputs: list[int] = []
+    parameters: list[int] = []
     index_of: dict[str, int] = {}
     for index, sv in enumerate(variables.findall("ScalarVariable"), start=1):
         name = sv.get("name")
@@ -203,6 +208,8 @@ def _complete_model_description(xml: bytes, src: FmuSource) -> ET.Element:
                 real.set("max", f"{hi:.16g}")
         if sv.get("causality") == "output":
             outputs.append(index)
+        elif sv.get("causality") == "parameter":
+            parameters.append(index)
     unknown = used_units - UNIT_BASES.keys()
     if unknown:
         raise BuildError(f"{src.name}: units without a definition: {sorted(unknown)}")
@@ -227,11 +234,16 @@ def _complete_model_description(xml: bytes, src: FmuSource) -> ET.Element:
             deps = [str(index_of[d]) for d in spec.dependencies(names[i])]
             ET.SubElement(outs, "Unknown", index=str(i), dependencies=" ".join(deps),
                           dependenciesKind=" ".join(["dependent"] * len(deps)))
-        # No dependencies listed: during initialization an output may depend on every
-        # input and every parameter (FMI 2.0's meaning of the attribute's absence).
+        # During initialization an output depends on the inputs it depends on when
+        # stepping (its direct feedthrough) and on the parameters, every one (the slaves
+        # compute their initial outputs from the whole parameter set: the plant's
+        # equilibrium and tether, the law's gains and limits). Without the attribute FMI
+        # 2.0 reads "every input" too, and a master sees an algebraic loop through the
+        # plant's y, which does not depend on u (OMSimulator reported one).
         init = ET.SubElement(structure, "InitialUnknowns")
         for i in outputs:
-            ET.SubElement(init, "Unknown", index=str(i))
+            deps = sorted({index_of[d] for d in spec.dependencies(names[i])} | set(parameters))
+            ET.SubElement(init, "Unknown", index=str(i), dependencies=" ".join(map(str, deps)))
     return root
 
 
@@ -278,7 +290,11 @@ def compile_shim(model_identifier: str, dest: Path) -> None:
         f'-DSHIM_INNER="{model_identifier}_pythonfmu.so"',
         "-o", str(dest), str(SHIM_SOURCE), "-lpthread", "-ldl", "-lm",
     ]
-    out = subprocess.run(cmd, capture_output=True, text=True)
+    # gcc's temporary files beside its output (the build's own folder, removed with it),
+    # and gcc killed with this process, however it ends.
+    out = subprocess.run(cmd, capture_output=True, text=True,
+                         env={**os.environ, "TMPDIR": str(Path(dest).parent)},
+                         preexec_fn=stopping.die_with_parent)
     if out.returncode != 0:
         raise BuildError(f"compiling the FMU shim failed:\n{out.stderr}")
 
@@ -442,7 +458,7 @@ def _check_isolated(entries: dict[str, bytes], src: FmuSource, prefix: str) -> N
     """Import the finished FMU's slave from its resources alone (:func:`_import_fresh`);
     BuildError if a module it loads from the archive is not under its private package
     ``prefix``."""
-    with tempfile.TemporaryDirectory(prefix="rovfmu_check_") as tmp:
+    with tempfile.TemporaryDirectory(prefix=f"{TEMP_PREFIX}{os.getpid()}_check_") as tmp:
         for name, data in entries.items():
             if name.startswith("resources/"):
                 dest = Path(tmp, name)
@@ -476,18 +492,6 @@ def _serialize(root: ET.Element) -> bytes:
     return ET.tostring(root, encoding="UTF-8", xml_declaration=True) + b"\n"
 
 
-def _write_deterministic(dest: Path, entries: dict[str, bytes]) -> None:
-    buf = io.BytesIO()
-    with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED) as z:
-        for name in sorted(entries):
-            info = zipfile.ZipInfo(name, date_time=_ZIP_TIME)
-            info.compress_type = zipfile.ZIP_DEFLATED
-            is_binary = name.startswith("binaries/")
-            info.external_attr = (0o755 if is_binary else 0o644) << 16
-            z.writestr(info, entries[name])
-    dest.write_bytes(buf.getvalue())
-
-
 def build_fmu(name: str, dest_dir: Path) -> Path:
     """Build one FMU (a name of :data:`FMU_NAMES`) into ``dest_dir``.
 
@@ -500,7 +504,9 @@ def build_fmu(name: str, dest_dir: Path) -> Path:
     dest_dir.mkdir(parents=True, exist_ok=True)
     if str(ROOT) not in sys.path:
         sys.path.insert(0, str(ROOT))
-    with tempfile.TemporaryDirectory(prefix="rovfmu_") as tmp:
+    # Named like the master's extraction folders: one a killed build leaves is removed.
+    remove_stale_folders()
+    with tempfile.TemporaryDirectory(prefix=f"{TEMP_PREFIX}{os.getpid()}_build_") as tmp:
         raw = FmuBuilder.build_FMU(
             src.script, dest=Path(tmp), project_files=list(src.packages),
             needsExecutionTool="true", canHandleVariableCommunicationStepSize="true",
@@ -537,9 +543,8 @@ def build_fmu(name: str, dest_dir: Path) -> Path:
     root.set("guid", "{" + str(uuid.uuid5(_GUID_NAMESPACE, h.hexdigest())) + "}")
     entries["modelDescription.xml"] = _serialize(root)
     entries[GUID_ENTRY] = (root.get("guid") + "\n").encode()  # the shim checks a host's GUID
-    out = dest_dir / f"{name}.fmu"
-    _write_deterministic(out, entries)
-    return out
+    return publish(dest_dir / f"{name}.fmu",
+                   zip_bytes(entries, lambda n: n.startswith("binaries/")))
 
 
 SSP_NAME = "RovDepthControl.ssp"
@@ -552,7 +557,7 @@ def build_all(dest_dir: Path, *, force: bool = False,
     ``report`` gets a line before each FMU is built (a build takes a few seconds).
     Returns name -> (path, rebuilt), the SSP under its file name.
     """
-    from cosim.fmi.ssp import write_ssp
+    from cosim.fmi.ssp import ssp_bytes
 
     out = {}
     for name, src in SOURCES.items():
@@ -564,6 +569,10 @@ def build_all(dest_dir: Path, *, force: bool = False,
         else:
             out[name] = (path, False)
     ssp = Path(dest_dir) / SSP_NAME
-    rebuilt = any(r for _, r in out.values()) or not ssp.is_file()
-    out[SSP_NAME] = (write_ssp(dest_dir, ssp) if rebuilt else ssp, rebuilt)
+    data = ssp_bytes(dest_dir)  # reproducible: stale is different bytes, whatever the cause
+    try:
+        rebuilt = force or ssp.is_symlink() or ssp.read_bytes() != data
+    except OSError:
+        rebuilt = True
+    out[SSP_NAME] = (publish(ssp, data) if rebuilt else ssp, rebuilt)
     return out

@@ -8,6 +8,7 @@ calls the ctypes function pointers of the FMU binary directly with preallocated 
 from __future__ import annotations
 
 import logging
+import math
 import os
 import shutil
 import tempfile
@@ -26,20 +27,25 @@ from fmpy.fmi2 import (
 )
 from fmpy.model_description import ModelDescription
 
-from cosim.errors import FmuError, InterfaceError
+from cosim.errors import ConfigError, FmuError, InterfaceError
 
 __all__ = [
-    "MAX_FMU_BYTES",
+    "MAX_FMU_MB",
     "MAX_FMU_MEMBERS",
+    "TEMP_PREFIX",
     "FmuError",
     "FmuInstance",
     "InstancePool",
     "InterfaceError",
     "Port",
     "RawCalls",
+    "check_archive",
     "check_ports",
     "describe",
     "extract_safely",
+    "fmu_caps",
+    "own_folders",
+    "remove_own_folders",
     "remove_stale_folders",
 ]
 
@@ -76,11 +82,34 @@ class RawCalls(NamedTuple):
     component: Any
 
 
-#: Caps on what one FMU may unpack (total bytes, member count); ours are well under 1 MB.
-#: ``ROV_COSIM_MAX_FMU_MB`` and ``ROV_COSIM_MAX_FMU_MEMBERS`` raise them.
-MAX_FMU_BYTES = int(float(os.environ.get("ROV_COSIM_MAX_FMU_MB", "256")) * 2**20)
-MAX_FMU_MEMBERS = int(os.environ.get("ROV_COSIM_MAX_FMU_MEMBERS", "10000"))
-_TEMP_PREFIX = "cosim_"
+#: Caps on what one FMU may unpack (MB, member count); ours are well under 1 MB. The
+#: environment variables ``ROV_COSIM_MAX_FMU_MB`` and ``ROV_COSIM_MAX_FMU_MEMBERS`` change
+#: them, within these ranges (read when an FMU is checked, so that a bad value is an
+#: error naming it, not a failed import).
+MAX_FMU_MB = ("ROV_COSIM_MAX_FMU_MB", 256.0, 65536.0)
+MAX_FMU_MEMBERS = ("ROV_COSIM_MAX_FMU_MEMBERS", 10000, 10_000_000)
+
+
+def fmu_caps() -> tuple[int, int]:
+    """The caps in force: bytes and members. Raises :class:`ConfigError` naming the
+    environment variable whose value is not a number in its range."""
+    name, default, most = MAX_FMU_MB
+    text = os.environ.get(name, "").strip()
+    try:
+        mb = float(text) if text else default
+    except ValueError:
+        mb = math.nan
+    if not 0.0 < mb <= most:  # NaN and inf fail too
+        raise ConfigError(f"environment variable {name}={text!r} is invalid: valid is a number "
+                          f"of megabytes in (0, {most:g}]")
+    name, default, most = MAX_FMU_MEMBERS
+    text = os.environ.get(name, "").strip()
+    members = int(text) if text.isdigit() else (default if not text else 0)
+    if not 1 <= members <= most:
+        raise ConfigError(f"environment variable {name}={text!r} is invalid: valid is a whole "
+                          f"number in [1, {most}]")
+    return int(mb * 2**20), members
+TEMP_PREFIX = "cosim_"  # temporary folders: cosim_<pid>_<what>_..., see remove_stale_folders
 _PLATFORM = "linux64"  # the only platform our FMUs and this master are built for
 
 
@@ -96,11 +125,12 @@ def _check_file(path: Path) -> None:
 def _checked_members(path: Path, z: zipfile.ZipFile, dest: Path | None) -> list[zipfile.ZipInfo]:
     infos = z.infolist()
     total = sum(i.file_size for i in infos)
-    if len(infos) > MAX_FMU_MEMBERS or total > MAX_FMU_BYTES:
+    max_bytes, max_members = fmu_caps()
+    if len(infos) > max_members or total > max_bytes:
         raise FmuError(f"{path}: the archive unpacks to {total / 2**20:.1f} MB in {len(infos)} "
-                       f"members; refusing more than {MAX_FMU_BYTES / 2**20:g} MB or "
-                       f"{MAX_FMU_MEMBERS} members (ROV_COSIM_MAX_FMU_MB, "
-                       "ROV_COSIM_MAX_FMU_MEMBERS raise the caps)")
+                       f"members; refusing more than {max_bytes / 2**20:g} MB or "
+                       f"{max_members} members ({MAX_FMU_MB[0]}, {MAX_FMU_MEMBERS[0]} "
+                       "raise the caps)")
     root = (dest or Path("/nonexistent-root")).resolve()
     for info in infos:
         target = (root / info.filename).resolve()
@@ -108,6 +138,21 @@ def _checked_members(path: Path, z: zipfile.ZipFile, dest: Path | None) -> list[
             raise FmuError(f"{path}: archive member {info.filename!r} escapes the "
                            "extraction folder; refusing to extract")
     return infos
+
+
+def check_archive(path: Path) -> None:
+    """The checks every FMU passes before anything reads or unpacks it: a regular file, a
+    zip archive within the size caps, no member that would land outside its folder.
+    Raises :class:`FmuError` saying which fails."""
+    path = Path(path)
+    _check_file(path)
+    try:
+        with zipfile.ZipFile(path) as z:
+            _checked_members(path, z, None)
+    except zipfile.BadZipFile as exc:
+        raise FmuError(f"{path}: not an FMU (not a zip archive: {exc})") from None
+    except OSError as exc:
+        raise FmuError(f"{path}: cannot be read: {exc.strerror or exc}") from None
 
 
 def describe(path: Path) -> ModelDescription:
@@ -163,12 +208,28 @@ def _pid_alive(pid: int) -> bool:
     return True
 
 
+def own_folders(tmp: Path | None = None) -> set[Path]:
+    """This process's temporary folders (``cosim_<pid>_*``)."""
+    tmp = Path(tmp or tempfile.gettempdir())
+    return {d for d in tmp.glob(f"{TEMP_PREFIX}{os.getpid()}_*")
+            if d.is_dir() and not d.is_symlink()}
+
+
+def remove_own_folders(keep: set[Path] = frozenset(), tmp: Path | None = None) -> None:
+    """Remove this process's temporary folders but those in ``keep`` (what was there
+    before the command, e.g. in a process that embeds it): a command's last act, for a
+    folder a stop signal orphaned between its creation and the code that would have
+    removed it."""
+    for d in own_folders(tmp) - set(keep):
+        shutil.rmtree(d, ignore_errors=True)
+
+
 def remove_stale_folders(tmp: Path | None = None) -> list[Path]:
     """Remove this user's extraction folders whose owning process is gone (a run killed
     by SIGKILL leaves its folder behind); returns what was removed."""
     tmp = Path(tmp or tempfile.gettempdir())
     removed = []
-    for d in tmp.glob(f"{_TEMP_PREFIX}*"):
+    for d in tmp.glob(f"{TEMP_PREFIX}*"):
         parts = d.name.split("_")
         if len(parts) < 3 or not parts[1].isdigit():
             continue
@@ -224,7 +285,7 @@ class FmuInstance:
         remove_stale_folders()
         # The owner's pid in the name lets a later run remove the folder if this process
         # is killed before it can.
-        self._dir = Path(tempfile.mkdtemp(prefix=f"{_TEMP_PREFIX}{os.getpid()}_{instance_name}_"))
+        self._dir = Path(tempfile.mkdtemp(prefix=f"{TEMP_PREFIX}{os.getpid()}_{instance_name}_"))
         try:
             extract_safely(self.path, self._dir)
         except BaseException:

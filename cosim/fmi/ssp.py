@@ -10,12 +10,12 @@ both as the Open Simulation Platform's fixed-step annotation (libcosim reads it)
 
 from __future__ import annotations
 
-import io
-import zipfile
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
-__all__ = ["CONNECTIONS", "PARAMETERS", "write_ssp"]
+from cosim.fmi.archive import publish, zip_bytes
+
+__all__ = ["CONNECTIONS", "PARAMETERS", "ssp_bytes", "write_ssp"]
 
 SSD = "http://ssp-standard.org/SSP1/SystemStructureDescription"
 SSC = "http://ssp-standard.org/SSP1/SystemStructureCommon"
@@ -51,15 +51,18 @@ def _q(ns: str, tag: str) -> str:
     return f"{{{ns}}}{tag}"
 
 
-def system_structure() -> bytes:
-    """The ``SystemStructure.ssd`` document."""
-    root = ET.Element(_q(SSD, "SystemStructureDescription"), name="RovDepthControl",
-                      version="1.0")
-    system = ET.SubElement(root, _q(SSD, "System"), name="RovDepthControl",
+def system_structure(components: dict | None = None, parameters: dict | None = None,
+                     name: str = "RovDepthControl") -> bytes:
+    """The ``SystemStructure.ssd`` document: ours by default; ``components`` and
+    ``parameters`` (as :data:`COMPONENTS` and :data:`PARAMETERS`) put another plant in."""
+    components = COMPONENTS if components is None else components
+    parameters = PARAMETERS if parameters is None else parameters
+    root = ET.Element(_q(SSD, "SystemStructureDescription"), name=name, version="1.0")
+    system = ET.SubElement(root, _q(SSD, "System"), name=name,
                            description="LFM depth regulator on the tethered ROV, paper section 5")
     elements = ET.SubElement(system, _q(SSD, "Elements"))
-    for name, (fmu, connectors) in COMPONENTS.items():
-        comp = ET.SubElement(elements, _q(SSD, "Component"), name=name,
+    for element, (fmu, connectors) in components.items():
+        comp = ET.SubElement(elements, _q(SSD, "Component"), name=element,
                              source=f"resources/{fmu}", type="application/x-fmu-sharedlibrary")
         conns = ET.SubElement(comp, _q(SSD, "Connectors"))
         for cname, kind in connectors.items():
@@ -70,7 +73,7 @@ def system_structure() -> bytes:
         pset = ET.SubElement(ET.SubElement(binding, _q(SSD, "ParameterValues")),
                              _q(SSV, "ParameterSet"), version="1.0", name="paper")
         params = ET.SubElement(pset, _q(SSV, "Parameters"))
-        for pname, value in PARAMETERS[name].items():
+        for pname, value in parameters[element].items():
             p = ET.SubElement(params, _q(SSV, "Parameter"), name=pname)
             tag = "Integer" if isinstance(value, int) else "Real"
             ET.SubElement(p, _q(SSV, tag), value=repr(value))
@@ -78,18 +81,21 @@ def system_structure() -> bytes:
     for a, ac, b, bc in CONNECTIONS:
         ET.SubElement(connections, _q(SSD, "Connection"), startElement=a, startConnector=ac,
                       endElement=b, endConnector=bc)
-    # The fixed-step master for each tool that needs one named: libcosim (OSP) and
-    # OMSimulator (whose command line refuses a system without it). SSP 1.0 puts a
-    # system's annotations after its connections.
+    # The fixed-step master for each tool that needs one named: OMSimulator (whose command
+    # line refuses a system without it) and libcosim (OSP). OMSimulator's first: it reads
+    # only the first ssc:Annotation of a system (Model::getSystemType, Model.cpp) and
+    # aborted on ours ("Unable to add System") when libcosim's came first; libcosim and
+    # ecos look for theirs by type, wherever it is. SSP 1.0 puts a system's annotations
+    # after its connections.
     notes = ET.SubElement(system, _q(SSD, "Annotations"))
-    osp = ET.SubElement(notes, _q(SSC, "Annotation"), type="org.open-simulation-platform")
-    ET.SubElement(ET.SubElement(osp, _q(OSP, "SimulationInformation")),
-                  _q(OSP, "FixedStepMaster"), description="FixedStepAlgorithm",
-                  stepSize=repr(STEP_SIZE))
     oms = ET.SubElement(notes, _q(SSC, "Annotation"), type="org.openmodelica")
     ET.SubElement(ET.SubElement(ET.SubElement(oms, _q(OMS, "Annotations")),
                                 _q(OMS, "SimulationInformation")),
                   _q(OMS, "FixedStepMaster"), description="oms-ma", stepSize=repr(STEP_SIZE))
+    osp = ET.SubElement(notes, _q(SSC, "Annotation"), type="org.open-simulation-platform")
+    ET.SubElement(ET.SubElement(osp, _q(OSP, "SimulationInformation")),
+                  _q(OSP, "FixedStepMaster"), description="FixedStepAlgorithm",
+                  stepSize=repr(STEP_SIZE))
     exp = ET.SubElement(root, _q(SSD, "DefaultExperiment"), startTime="0.0",
                         stopTime=repr(STOP_TIME))
     ET.SubElement(ET.SubElement(ET.SubElement(exp, _q(SSD, "Annotations")), _q(SSC, "Annotation"),
@@ -99,17 +105,17 @@ def system_structure() -> bytes:
     return ET.tostring(root, encoding="UTF-8", xml_declaration=True) + b"\n"
 
 
-def write_ssp(fmu_dir: Path, dest: Path) -> Path:
-    """Write ``dest`` (an .ssp archive) from the FMUs in ``fmu_dir``, reproducibly."""
-    entries = {"SystemStructure.ssd": system_structure()}
-    for fmu, _ in COMPONENTS.values():
+def ssp_bytes(fmu_dir: Path, components: dict | None = None,
+              parameters: dict | None = None) -> bytes:
+    """The .ssp archive of the FMUs in ``fmu_dir``, reproducibly (the same bytes for the
+    same FMUs); ``components``, ``parameters``: see :func:`system_structure`."""
+    components = COMPONENTS if components is None else components
+    entries = {"SystemStructure.ssd": system_structure(components, parameters)}
+    for fmu, _ in components.values():
         entries[f"resources/{fmu}"] = (Path(fmu_dir) / fmu).read_bytes()
-    buf = io.BytesIO()
-    with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED) as z:
-        for name in sorted(entries):
-            info = zipfile.ZipInfo(name, date_time=(1980, 1, 1, 0, 0, 0))
-            info.compress_type = zipfile.ZIP_DEFLATED
-            info.external_attr = 0o644 << 16
-            z.writestr(info, entries[name])
-    Path(dest).write_bytes(buf.getvalue())
-    return Path(dest)
+    return zip_bytes(entries)
+
+
+def write_ssp(fmu_dir: Path, dest: Path) -> Path:
+    """Write ``dest`` (an .ssp archive) from the FMUs in ``fmu_dir``, whole or not at all."""
+    return publish(Path(dest), ssp_bytes(fmu_dir))

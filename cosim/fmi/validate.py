@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+import os
+import tempfile
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
+
+from cosim.errors import FmuError
 
 __all__ = ["CheckReport", "validate_fmu_file"]
 
@@ -39,10 +43,17 @@ def _schema_problems(xml: bytes) -> list[str]:
 def _simulation_problems(path: Path) -> list[str]:
     from fmpy import simulate_fmu
 
-    try:
-        result = simulate_fmu(str(path), stop_time=0.05, step_size=0.001, output_interval=0.001)
-    except Exception as exc:  # fmpy raises plain Exceptions for failed FMI calls
-        return [f"simulate_fmu failed: {exc}"]
+    from cosim.fmi.instance import TEMP_PREFIX, extract_safely
+
+    # Unpacked here, with the master's checks, and removed on every path (simulate_fmu's
+    # own extraction stays behind when the simulation fails).
+    with tempfile.TemporaryDirectory(prefix=f"{TEMP_PREFIX}{os.getpid()}_validate_") as tmp:
+        try:
+            extract_safely(path, Path(tmp))
+            result = simulate_fmu(tmp, stop_time=0.05, step_size=0.001,  # the folder:
+                                  output_interval=0.001)                  # fmpy keeps it
+        except Exception as exc:  # fmpy raises plain Exceptions for failed FMI calls
+            return [f"simulate_fmu failed: {exc}"]
     if len(result) != 51:
         return [f"simulate_fmu returned {len(result)} samples instead of 51"]
     return []
@@ -52,8 +63,15 @@ def validate_fmu_file(path: Path) -> CheckReport:
     """Run every check on ``path``; never raises for a bad FMU, reports instead."""
     from fmpy.validation import validate_fmu
 
+    from cosim.fmi.instance import check_archive
+
     path = Path(path)
     report = CheckReport(path)
+    try:
+        check_archive(path)  # the size caps and member names the master refuses
+    except FmuError as exc:
+        report.problems["archive"] = [str(exc)]
+        return report
     try:
         with zipfile.ZipFile(path) as z:
             xml = z.read("modelDescription.xml")

@@ -32,8 +32,9 @@ from cosim.config import RunConfig
 from cosim.fmi.instance import FmuInstance
 from cosim.master.native import library
 from cosim.noise import MeasurementNoise
+from cosim.outcome import RunStatus
 from cosim.progress import Progress
-from cosim.results import SIGNALS, RunStatus
+from cosim.results import SIGNALS
 
 __all__ = ["BLOCK", "Recorder", "Stop", "Wiring", "run_loop", "wire"]
 
@@ -45,7 +46,7 @@ class Recorder(Protocol):
     """Where the blocks go (``cosim.master.run``'s recorder: CSV, metrics, kept rows)."""
 
     def flush(self, rows: np.ndarray, y_g: np.ndarray, y: np.ndarray,
-              sat: np.ndarray) -> None: ...
+              sat: np.ndarray, u: np.ndarray) -> None: ...
 
 
 class Stop(NamedTuple):
@@ -141,7 +142,7 @@ class _Spec(ctypes.Structure):
 class _Block(ctypes.Structure):
     _fields_ = [("k0", _L), ("k_end", _L)] + \
         [(name, _P) for name in ("y_g", "noise", "rate", "acc", "rows", "step_yg", "step_y",
-                                 "step_sat")] + \
+                                 "step_sat", "step_u")] + \
         [(name, _L) for name in ("k", "i", "j", "failed", "status")]
 
 
@@ -218,7 +219,8 @@ def run_loop(reg: FmuInstance, pl: FmuInstance, w: Wiring, config: RunConfig, re
     noise = MeasurementNoise(config.noise_std, config.noise_seed).sample if config.noise_std else None
     t0, dt, n, m = config.t0, config.dt, config.steps, config.decimation
     rows = np.full((BLOCK // m + 2, len(SIGNALS)), np.nan)
-    step_yg, step_y, step_sat = np.empty(BLOCK), np.empty(BLOCK), np.zeros(BLOCK)
+    step_yg, step_y, step_sat, step_u = (np.empty(BLOCK), np.empty(BLOCK), np.zeros(BLOCK),
+                                         np.empty(BLOCK))
     needs_rates = w.i_rate is not None or w.i_acc is not None
     if progress is not None:
         progress(0)
@@ -234,10 +236,12 @@ def run_loop(reg: FmuInstance, pl: FmuInstance, w: Wiring, config: RunConfig, re
             else:
                 inputs += [None, None]
             block = _Block(k, k_end, *(_address(a) for a in inputs), _address(rows),
-                           _address(step_yg), _address(step_y), _address(step_sat))
+                           _address(step_yg), _address(step_y), _address(step_sat),
+                           _address(step_u))
             run_block(ctypes.byref(spec), ctypes.byref(block))
             k = block.k
-            rec.flush(rows[:block.j], step_yg[:block.i], step_y[:block.i], step_sat[:block.i])
+            rec.flush(rows[:block.j], step_yg[:block.i], step_y[:block.i], step_sat[:block.i],
+                      step_u[:block.i])
             failure = _Failure(block.failed)
             if failure is _Failure.STOPPED:
                 return Stop(k, RunStatus.INTERRUPTED,

@@ -18,7 +18,7 @@ from __future__ import annotations
 import ctypes
 import math
 import time
-from contextlib import ExitStack, nullcontext
+from contextlib import ExitStack, contextmanager, nullcontext
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -31,12 +31,13 @@ import plant.signals as ps
 import regulator.signals as rs
 from cosim import stopping
 from cosim.config import RunConfig, is_multiple
-from cosim.errors import ConfigError, InterfaceError, OverrideError
+from cosim.errors import ConfigError, FmuError, InterfaceError, OverrideError
 from cosim.fmi.instance import FmuInstance, InstancePool, Port, check_ports, describe
 from cosim.master.loop import Stop, run_loop, wire
 from cosim.metrics import MetricsAccumulator
+from cosim.outcome import RunInfo, RunStatus
 from cosim.progress import Progress, Tracker
-from cosim.results import SIGNALS, CsvStream, RunInfo, RunStatus, SimulationResult
+from cosim.results import SIGNALS, CsvStream, SimulationResult, csv_holdings
 
 __all__ = ["PLANT_PORTS", "REGULATOR_PORTS", "RunPlan", "check_run", "run_cosimulation"]
 
@@ -105,8 +106,10 @@ def _coerce(variables: dict, role: str, values: dict[str, object]) -> dict[str, 
             else:
                 value = str(raw)
         except ValueError:
-            raise OverrideError(
-                f"{role}.{name} = {raw!r} is not a valid {var.type} value") from None
+            accepted = {"Boolean": ": use true, false, 1 or 0 (any case)",
+                        "Integer": ": a whole number", "Real": ": a finite number"}
+            raise OverrideError(f"{role}.{name} = {raw!r} is not a valid {var.type} value"
+                                f"{accepted.get(var.type, '')}") from None
         if var.type in ("Real", "Integer") and (
                 (var.min is not None and value < float(var.min))
                 or (var.max is not None and value > float(var.max))):
@@ -142,13 +145,23 @@ def check_run(regulator_fmu: Path, plant_fmu: Path, config: RunConfig) -> RunPla
                              "does not output")
     reg_par = _coerce(reg_vars, "regulator", config.regulator_parameters)
     pl_par = _coerce(pl_vars, "plant", config.plant_parameters)
-    t_delta = reg_par.get("T_delta", reg_vars["T_delta"].start if "T_delta" in reg_vars else None)
-    if t_delta is not None:
-        t_delta = float(t_delta)
-        if t_delta > 0 and math.isfinite(t_delta) and not is_multiple(config.dt, t_delta):
-            raise ConfigError(f"dt = {config.dt!r} s is invalid: valid are whole multiples of "
-                              f"the regulator's T_delta = {t_delta:g} s")
+    t_delta = regulator_t_delta(reg_vars, reg_par)
+    if t_delta is not None and not is_multiple(config.dt, t_delta):
+        raise ConfigError(f"dt = {config.dt!r} s is invalid: valid are whole multiples of "
+                          f"the regulator's T_delta = {t_delta:g} s")
     return RunPlan(reg_md, pl_md, reg_opt, pl_opt, reg_par, pl_par)
+
+
+def regulator_t_delta(variables: dict, overrides: dict) -> float | None:
+    """The regulator's control period ``T_delta`` (s): its override, else its start value;
+    None when it has none, or none that is a positive finite number (the override's own
+    check names a bad one)."""
+    raw = overrides.get("T_delta", variables["T_delta"].start if "T_delta" in variables else None)
+    try:
+        t_delta = float(raw)
+    except (TypeError, ValueError):
+        return None
+    return t_delta if t_delta > 0 and math.isfinite(t_delta) else None
 
 
 class _Recorder:
@@ -164,14 +177,17 @@ class _Recorder:
         self.stream: CsvStream | None = None
         self.kept: list[np.ndarray] = []
         self.rows = 0  # rows flushed so far
+        self.last_time = math.nan  # s, the last flushed row's
         self.steps = 0  # steps given to the metrics so far
         self.metrics = MetricsAccumulator(piecewise_constant=config.task.kind == "step")
         self.t0, self.dt = config.t0, config.dt
 
-    def flush(self, rows: np.ndarray, y_g: np.ndarray, y: np.ndarray, sat: np.ndarray) -> None:
-        """Rows recorded since the last flush, and every step's ``y_g``, ``y``, flag."""
+    def flush(self, rows: np.ndarray, y_g: np.ndarray, y: np.ndarray, sat: np.ndarray,
+              u: np.ndarray) -> None:
+        """Rows recorded since the last flush, and every step's ``y_g``, ``y``, flag and
+        ``u``."""
         k = np.arange(self.steps, self.steps + len(y_g))
-        self.metrics.update(self.t0 + k * self.dt, y_g, y, sat if self.has_sat else None)
+        self.metrics.update(self.t0 + k * self.dt, y_g, y, sat if self.has_sat else None, u)
         self.steps += len(y_g)
         if len(rows) and self.stride:
             if self.stride == 1:
@@ -181,6 +197,8 @@ class _Recorder:
                 pick = (idx % self.stride == 0) | (idx == self.total - 1)
                 self.kept.append(rows[pick])
         self.rows += len(rows)
+        if len(rows):
+            self.last_time = rows[-1, 0]
         if self.stream is not None:
             self.stream.write(rows)
 
@@ -240,22 +258,28 @@ def run_cosimulation(
     plan = check_run(regulator_fmu, plant_fmu, config)
     stop: Stop | None = None
     energy: float | None = None
+    stopping.reset()
     with stopping.deferred(), ExitStack() as stack:
-        if pool is None:
-            reg = stack.enter_context(FmuInstance(regulator_fmu, "regulator", plan.regulator_md))
-            pl = stack.enter_context(FmuInstance(plant_fmu, "plant", plan.plant_md))
-            reg.instantiate(config.t0, plan.regulator_parameters)
-            pl.instantiate(config.t0, plan.plant_parameters)
-        else:
-            def give_back(inst: FmuInstance) -> None:
-                pool.release(inst, healthy=stop is not None and stop.status is RunStatus.COMPLETED)
-            reg = pool.acquire(regulator_fmu, "regulator", plan.regulator_md, config.t0,
-                               _every_parameter(plan.regulator_md, "regulator",
-                                                plan.regulator_parameters))
-            stack.callback(give_back, reg)
-            pl = pool.acquire(plant_fmu, "plant", plan.plant_md, config.t0,
-                              _every_parameter(plan.plant_md, "plant", plan.plant_parameters))
-            stack.callback(give_back, pl)
+        # Instantiated and initialized with the stop signals live (a long initialization,
+        # a dynamic tether settling, ends at once); stepped with them deferred.
+        with stopping.live(), _stop_is_interruption():
+            if pool is None:
+                reg = stack.enter_context(FmuInstance(regulator_fmu, "regulator",
+                                                      plan.regulator_md))
+                pl = stack.enter_context(FmuInstance(plant_fmu, "plant", plan.plant_md))
+                reg.instantiate(config.t0, plan.regulator_parameters)
+                pl.instantiate(config.t0, plan.plant_parameters)
+            else:
+                def give_back(inst: FmuInstance) -> None:
+                    pool.release(inst, healthy=stop is not None
+                                 and stop.status is RunStatus.COMPLETED)
+                reg = pool.acquire(regulator_fmu, "regulator", plan.regulator_md, config.t0,
+                                   _every_parameter(plan.regulator_md, "regulator",
+                                                    plan.regulator_parameters))
+                stack.callback(give_back, reg)
+                pl = pool.acquire(plant_fmu, "plant", plan.plant_md, config.t0,
+                                  _every_parameter(plan.plant_md, "plant", plan.plant_parameters))
+                stack.callback(give_back, pl)
         rec = _Recorder(config, keep_rows, "saturated" in plan.regulator_optional)
         t_wall = time.perf_counter()
         try:
@@ -272,6 +296,9 @@ def run_cosimulation(
                              f"{config.t0 + rec.steps * config.dt:.6g} s)")
             elif stop.status is RunStatus.COMPLETED:  # closing it failed: the file is short
                 stop = Stop(stop.steps, RunStatus.FAILED, str(exc))
+            holds = _csv_holdings(csv_path)
+        else:  # every row sent was written (the writer closed cleanly)
+            holds = (rec.rows, float(rec.last_time)) if rec.rows else (0, None)
         wall = time.perf_counter() - t_wall
     signum = stopping.received()
     info = RunInfo.of(
@@ -281,12 +308,36 @@ def run_cosimulation(
         regulator_parameters=plan.regulator_parameters, plant_parameters=plan.plant_parameters,
         energy_J=energy,
         signal=stopping.signal_name(signum) if stop.status is RunStatus.INTERRUPTED and signum
-        else None)
+        else None,
+        csv_rows=holds[0] if csv_path is not None else None,
+        csv_t_end_s=holds[1] if csv_path is not None else None)
     metrics = rec.metrics.finish(steps=stop.steps, wall_time_s=wall,
                                  ended_at_switch=stop.status is RunStatus.COMPLETED
                                  and config.task.ends_segment(info.t_end_s))
     data = rec.data()
     return SimulationResult(data=data, n=len(data), info=info, metrics=metrics)
+
+
+def _csv_holdings(path: Path | None) -> tuple[int | None, float | None]:
+    """What the CSV file holds after its writing failed (None, None if it cannot be read)."""
+    if path is None:
+        return None, None
+    try:
+        return csv_holdings(path)
+    except OSError:
+        return None, None
+
+
+@contextmanager
+def _stop_is_interruption():
+    """A stop signal that lands in an FMU's Python code reaches the host as an FMU error
+    (pythonfmu makes the exception a status): raise it as the interruption it is."""
+    try:
+        yield
+    except FmuError:
+        if stopping.received() is not None:
+            raise stopping.Interrupted(stopping.received()) from None
+        raise
 
 
 def _energy(pl: FmuInstance) -> float | None:

@@ -54,7 +54,7 @@ typedef struct {
 typedef struct {
     long k0, k_end;
     const double *y_g, *noise, *rate, *acc; /* per step of the block; NULL: not needed */
-    double *rows, *step_yg, *step_y, *step_sat; /* out */
+    double *rows, *step_yg, *step_y, *step_sat, *step_u; /* out */
     long k;      /* out: the step the block ended at (k_end, or where it stopped) */
     long i, j;   /* out: steps and rows recorded */
     long failed; /* out: 0, or which call failed (LoopFailure in loop.py) */
@@ -122,6 +122,7 @@ void run_block(const Spec *s, Block *b)
         b->step_yg[b->i] = y_g;
         b->step_y[b->i] = s->pl_state_val[0];
         b->step_sat[b->i] = s->sat_val[0];
+        b->step_u[b->i] = s->reg_out_val[0];
         b->i++;
         double *row = NULL;
         if (keep) {

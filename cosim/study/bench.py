@@ -50,8 +50,8 @@ from cosim.fmi.build import SSP_NAME
 from cosim.fmi.instance import FmuInstance
 from cosim.master import check_run, run_cosimulation
 from cosim.master.loop import run_loop, wire
+from cosim.outcome import RunStatus
 from cosim.plainloop import run_plain
-from cosim.results import RunStatus
 from cosim.study import startup
 from paramspec import RovError
 from task.signals import Task
@@ -86,7 +86,7 @@ def _value_references(fmu: FmuInstance, names: list[str]):
 class _Discard:
     """A recorder that drops the blocks."""
 
-    def flush(self, rows, y_g, y, sat) -> None:
+    def flush(self, rows, y_g, y, sat, u) -> None:
         pass
 
 

@@ -23,7 +23,8 @@ import numpy as np
 
 from cosim.results import SimulationResult
 
-__all__ = ["SMOOTH_S", "chatters", "drawn_rows", "moving_mean", "plot_comparison", "plot_run"]
+__all__ = ["SMOOTH_S", "chatters", "drawn_rows", "events_of", "moving_mean", "plot_comparison",
+           "plot_run"]
 
 #: Window of the moving mean drawn over a chattering control signal (s).
 SMOOTH_S = 0.5
@@ -89,19 +90,40 @@ def _plot_u(ax, t: np.ndarray, u: np.ndarray, color: str, label: str, lw: float 
         ax.plot(t, u, color=color, lw=lw, label=label)
 
 
-def plot_run(result: SimulationResult, path: Path, title: str) -> None:
+def events_of(plant_parameters: dict, duration: float) -> dict[str, float]:
+    """The scenario's events within a run of ``duration`` (s): label -> time (s), from the
+    plant's overrides (a payload's capture at ``t_payload``, the current's change at
+    ``t_current``; the plant's defaults where the time is not overridden)."""
+    from plant.rov import SWITCHED, RovParameters
+
+    defaults = RovParameters()
+    labels = {"t_payload": "payload captured", "t_current": "current changes"}
+    out = {}
+    for switch, acting in SWITCHED.items():
+        t = float(plant_parameters.get(switch, getattr(defaults, switch)))
+        if t < duration and any(float(plant_parameters.get(a, getattr(defaults, a)))
+                                for a in acting):
+            out[labels[switch]] = t
+    return out
+
+
+def plot_run(result: SimulationResult, path: Path, title: str,
+             events: dict[str, float] | None = None) -> None:
     """Panel a: task, position (and the measurement when it is noisy); panel b: the
-    control signal and where it saturates; panel c: the integrators, each on its own
-    axis (left out for a regulator without them)."""
+    tracking error's magnitude on a log scale (the millimetre end errors show); panel c:
+    the control signal, with a strip above it where it saturates; panel d: the
+    integrators, each on its own axis (left out for a regulator without them).
+    ``events`` (label -> time, s) are marked on every panel."""
     plt = _pyplot()
     end = drawn_rows(result)
     t = result.time[:end]
     sig = {name: result[name][:end] for name in ("y_g", "y", "y_m", "u", "saturated",
                                                    "chi_i", "e_i")}
     has_int = np.isfinite(sig["chi_i"]).any() or np.isfinite(sig["e_i"]).any()
-    fig, axes = plt.subplots(3 if has_int else 2, 1, figsize=(10.5, 9.5 if has_int else 7),
-                             sharex=True, height_ratios=[1.3, 1.0, 0.8][:3 if has_int else 2])
-    ax_a, ax_b = axes[0], axes[1]
+    n = 4 if has_int else 3
+    fig, axes = plt.subplots(n, 1, figsize=(10.5, 11.5 if has_int else 9), sharex=True,
+                             height_ratios=[1.3, 0.8, 1.0, 0.8][:n])
+    ax_a, ax_err, ax_b = axes[0], axes[1], axes[2]
     if result.info.noise_std_m > 0:
         ax_a.plot(t, sig["y_m"], color="0.6", lw=0.3, alpha=0.6,
                   label=f"measured $y_m$ (noise {result.info.noise_std_m * 100:g} cm std)")
@@ -112,18 +134,29 @@ def plot_run(result: SimulationResult, path: Path, title: str) -> None:
     _legend_outside(ax_a)
     ax_a.grid(alpha=0.3)
 
+    err = np.abs(sig["y_g"] - sig["y"])
+    ax_err.semilogy(t, np.maximum(err, 1e-6), "C4", lw=1.0, label="$|y_g - y|$")
+    for level, style in ((0.05, ":"), (0.01, "--")):
+        ax_err.axhline(level, color="0.4", ls=style, lw=0.8, label=f"{level * 100:g} cm")
+    ax_err.set_ylim(1e-5, max(1.0, float(np.nanmax(err)) * 2 if err.size else 1.0))
+    ax_err.set_ylabel("|error| (m, log)")
+    ax_err.set_title("b - tracking error")
+    _legend_outside(ax_err)
+    ax_err.grid(alpha=0.3, which="both")
+
     if np.isfinite(sig["saturated"]).any():
-        ax_b.fill_between(t, -1.05, 1.05, where=sig["saturated"] > 0.5, color="C3", alpha=0.12,
-                          step="post", lw=0, label="saturated")
+        # A strip above the signal, not a shade over it: a noisy run saturates in bursts.
+        ax_b.fill_between(t, 1.12, 1.2, where=sig["saturated"] > 0.5, color="C3", alpha=0.6,
+                          step="post", lw=0, label="saturated (strip)")
     _plot_u(ax_b, t, sig["u"], "C3", "control $u$")
-    ax_b.set_ylim(-1.1, 1.1)
+    ax_b.set_ylim(-1.1, 1.22)
     ax_b.set_ylabel("control signal u (1)")
-    ax_b.set_title("b - control signal")
+    ax_b.set_title("c - control signal")
     _legend_outside(ax_b)
     ax_b.grid(alpha=0.3)
 
     if has_int:
-        ax_c = axes[2]
+        ax_c = axes[3]
         ax_c.plot(t, sig["chi_i"], "C2", lw=1.3, label=r"$\chi_i$ (1), left axis")
         ax_c.set_ylabel(r"integrator $\chi_i$ (1)", color="C2")
         ax_c.tick_params(axis="y", colors="C2")
@@ -131,11 +164,16 @@ def plot_run(result: SimulationResult, path: Path, title: str) -> None:
         ax_e.plot(t, sig["e_i"], "C1", lw=1.3, label="$e_i$ (m s), right axis")
         ax_e.set_ylabel("integrator $e_i$ (m s)", color="C1")
         ax_e.tick_params(axis="y", colors="C1")
-        ax_c.set_title("c - integrator outputs")
+        ax_c.set_title("d - integrator outputs")
         ax_c.grid(alpha=0.3)
         lines = [*ax_c.get_legend_handles_labels()[0], *ax_e.get_legend_handles_labels()[0]]
         ax_c.legend(lines, [h.get_label() for h in lines], loc="upper left",
                     bbox_to_anchor=(1.08, 1.0), borderaxespad=0.0, fontsize=8)
+    for label, when in (events or {}).items():
+        for ax in axes:
+            ax.axvline(when, color="C5", lw=1.0, ls="-.")
+        ax_a.annotate(f"{label} (t = {when:g} s)", (when, 1.0), xycoords=("data", "axes fraction"),
+                      xytext=(3, -12), textcoords="offset points", fontsize=8, color="C5")
     axes[-1].set_xlabel("time t (s)")
     fig.suptitle(title)
     fig.tight_layout()

@@ -1,17 +1,27 @@
-"""Named experiments: the paper's two (nominal) and the uncertainty study.
+"""Named experiments: the paper's two (nominal), the uncertainty study, the dynamic
+tether and the paper's own configuration.
 
-In every scenario the regulator's parameters are the same; only the plant, the task or
-the measurement changes. ``python -m cosim run --scenario NAME``.
+In every scenario the regulator's gains are chosen for the plant the scenario starts
+from, its preset (:mod:`plant.presets`), by criteria (13), (14) or as the paper's
+(:mod:`cosim.gains`); the scenario's own changes (a payload, a current, a thrust loss,
+noise...) are what the regulator is not told. ``python -m cosim run --scenario NAME``.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 from cosim.config import RunConfig
+from cosim.gains import Gains, gains_for
+from cosim.regulators import REGULATORS
+from plant.presets import preset as preset_values
 from task.signals import Task
 
-__all__ = ["SCENARIOS", "Scenario"]
+__all__ = ["LFM", "SCENARIOS", "Scenario", "ScenarioRun"]
+
+#: The controllers whose gains ``--gains`` chooses: the LFM law's.
+LFM = ("lfm", "lfm-exit")
 
 
 @dataclass(frozen=True)
@@ -32,6 +42,9 @@ class Scenario:
         White noise on the measured ``y`` (m).
     noise_seed : int
         Seed of the noise.
+    preset : str
+        The plant preset it starts from (:data:`plant.presets.PRESETS`): the plant the
+        gains are chosen for.
     """
 
     name: str
@@ -40,6 +53,7 @@ class Scenario:
     plant_parameters: dict = field(default_factory=dict)
     noise_std: float = 0.0
     noise_seed: int = 0
+    preset: str = "default"
 
     def config(self, regulator_parameters: dict | None = None,
                plant_parameters: dict | None = None, **run) -> RunConfig:
@@ -49,12 +63,77 @@ class Scenario:
                          plant_parameters=self.plant_parameters | (plant_parameters or {}),
                          noise_std=self.noise_std, noise_seed=self.noise_seed, **run)
 
+    def run(self, controller: str | None, *, gains: str = "criterion", preset: str | None = None,
+            regulator_overrides: dict | None = None, plant_overrides: dict | None = None,
+            **run: Any) -> ScenarioRun:
+        """What ``controller`` runs on this scenario: the plant of ``preset`` (default the
+        scenario's own) with the scenario's changes and ``plant_overrides`` on top; for
+        the LFM law, the gains of ``gains`` for that preset with ``plant_overrides`` (not
+        the scenario's changes: the regulator is not told of them), for a controller
+        with a model of the plant (inverse dynamics), that nominal plant as its model;
+        then the controller's own parameters and ``regulator_overrides``. ``run`` sets the
+        other :class:`RunConfig` fields. ``controller`` None (a regulator FMU of
+        another kind): no parameters of its own, no gains.
+
+        Raises
+        ------
+        paramspec.ParameterError
+            For an unknown preset (or a plant value the criterion refuses).
+        regulator.tuning.InfeasibleTuningError
+            If criterion (13) has no solution for that plant.
+        """
+        name = preset if preset is not None else self.preset
+        base = preset_values(name)
+        plant_overrides = dict(plant_overrides or {})
+        regulator_overrides = dict(regulator_overrides or {})
+        chosen = None
+        if controller in LFM:
+            chosen = gains_for(gains, base | plant_overrides, regulator_overrides,
+                               noise_std=self.noise_std)
+        choice = REGULATORS.get(controller)
+        own = dict(choice.parameters) if choice is not None else {}
+        if choice is not None and choice.model is not None:  # told the nominal plant
+            own |= choice.model(base | plant_overrides)
+        reg = own | (chosen.parameters() if chosen is not None else {}) | regulator_overrides
+        config = RunConfig(task=self.task, regulator_parameters=reg,
+                           plant_parameters=base | self.plant_parameters | plant_overrides,
+                           noise_std=self.noise_std, noise_seed=self.noise_seed, **run)
+        return ScenarioRun(self, config, name, chosen)
+
+
+@dataclass(frozen=True)
+class ScenarioRun:
+    """A scenario made into one run.
+
+    Attributes
+    ----------
+    scenario : Scenario
+        The scenario.
+    config : RunConfig
+        What the master runs.
+    preset : str
+        The plant preset used.
+    gains : Gains or None
+        The LFM law's gains and their source (None for another controller).
+    """
+
+    scenario: Scenario
+    config: RunConfig
+    preset: str
+    gains: Gains | None
+
+    def record(self) -> dict[str, Any]:
+        """What a run's JSON says of its choices: the preset and the gains."""
+        return {"preset": self.preset,
+                "gains": self.gains.as_dict() if self.gains is not None else None}
+
 
 _STEP = Task.paper("step")
 
 #: Wet weight of the ``payload`` scenario's 40 kg (N): an instrument package of mean
 #: density 1500 kg/m3 in sea water of 1025 kg/m3, 40 x 9.81 x (1 - 1025/1500) = 124.3 N;
-#: the vehicle can still carry it (205.7 N of upward thrust plus the tether's 18-91 N).
+#: the towed vehicle carries it at 10 m, but its climb to 7.5 m would take 243.9 N of the
+#: thruster's 205 N (docs/results.md: the limit shows as it should).
 PAYLOAD_WET_WEIGHT_N = round(40.0 * 9.81 * (1.0 - 1025.0 / 1500.0), 1)
 
 SCENARIOS: dict[str, Scenario] = {
@@ -76,7 +155,9 @@ SCENARIOS: dict[str, Scenario] = {
                  _STEP, {"tether_model": 1}),
         Scenario("harmonic-dynamic", "harmonic task on the dynamic tether (MoorDyn, 50 "
                  "segments)", Task.paper("harmonic"), {"tether_model": 1}),
-        Scenario("step-held", "step task, the ROV held at x_c = 45 m with no ballast (the "
-                 "configuration before issue 13: not an equilibrium)", _STEP, {"towed": False}),
+        Scenario("step-held", "paper's step-like task (22) in the paper's configuration "
+                 "(preset paper: held 45 m aft, no ballast)", _STEP, preset="paper"),
+        Scenario("harmonic-held", "paper's harmonic task (23) in the paper's configuration "
+                 "(preset paper)", Task.paper("harmonic"), preset="paper"),
     )
 }

@@ -1,10 +1,13 @@
-"""The dynamic tether against the quasi-static one (issue 13; numbers in docs/model.md).
+"""The dynamic tether against the quasi-static one (numbers in docs/model.md).
 
 ``python -m cosim.study.tether_validation`` prints, for the towed and the held
 configuration: the settled force at rest at 7.5 / 10 / 12.5 m against the quasi-static
 table, its convergence in segments (25 / 50 / 100) and in the internal step, the speed
 coefficient of the force in a slow constant-speed descent and ascent, and the cost of a
-1 ms step. ``tests/test_tether_dynamic.py`` checks the same quantities.
+1 ms step; then the closed loop of the harmonic task on the dynamic line against the
+same loop on the quasi-static table and on the damped one (``tether_model = 2``): their
+miss in the force on the ROV and in its depth. ``tests/test_tether_dynamic.py`` checks
+the same quantities.
 """
 
 from __future__ import annotations
@@ -12,10 +15,12 @@ from __future__ import annotations
 import time
 from dataclasses import replace
 
+import numpy as np
+
 from plant.rov import RovParameters, tether_table
 from plant.tether_dynamic import DynamicTether
 
-__all__ = ["line", "rest_force", "speed_coefficient", "step_cost"]
+__all__ = ["closed_loop_miss", "line", "rest_force", "speed_coefficient", "step_cost"]
 
 
 def line(p: RovParameters, depth: float, cache=None, **numerics) -> DynamicTether:
@@ -67,24 +72,65 @@ def step_cost(p: RovParameters, steps: int = 5000) -> float:
         d.close()
 
 
+def closed_loop_miss(models: tuple[int, ...] = (0, 2), scenario: str = "harmonic",
+                     controller: str = "lfm") -> dict[int, dict[str, float]]:
+    """The closed loop of ``scenario`` on the dynamic line (``tether_model = 1``) against
+    the same loop on each of ``models``, through the plain models (which equal the FMUs
+    to 1e-12): per model the RMS and largest difference of ``F_c`` (N) and ``y`` (m)
+    over the whole run, every step."""
+    from cosim.plainloop import run_plain
+    from cosim.study.scenarios import SCENARIOS
+
+    sc = SCENARIOS[scenario]
+    runs = {m: run_plain(sc.run(controller, plant_overrides={"tether_model": m}).config,
+                         controller) for m in (1, *models)}
+    out = {}
+    for m in models:
+        dF = runs[m]["F_c"] - runs[1]["F_c"]
+        dy = runs[m]["y"] - runs[1]["y"]
+        out[m] = {"F_c_rms_N": float(np.sqrt(np.mean(dF * dF))),
+                  "F_c_max_N": float(np.max(np.abs(dF))),
+                  "y_rms_m": float(np.sqrt(np.mean(dy * dy))),
+                  "y_max_m": float(np.max(np.abs(dy)))}
+    return out
+
+
 def main() -> None:
-    """Print the validation numbers."""
+    """Print the validation numbers, each line as soon as it is known (progress of the
+    slower parts on stderr)."""
+    import functools
+    import sys
+    import time
+
+    out = functools.partial(print, flush=True)  # each line as it comes, also in a pipe
+    start = time.monotonic()
+
+    def say(text: str) -> None:
+        out(f"tether_validation: {text} ({time.monotonic() - start:.0f} s)", file=sys.stderr)
+
     for towed in (True, False):
+        say(f"{'towed' if towed else 'held'} line: rest forces, convergence, speed, cost")
         p = RovParameters(towed=towed)
         name = "towed" if towed else "held"
         for depth in (7.5, 10.0, 12.5):
             dyn, qs = rest_force(p, depth)
-            print(f"{name} rest {depth:5.1f} m: dynamic {dyn:9.3f} N, quasi-static {qs:9.3f} N,"
-                  f" {100 * (dyn / qs - 1):+.2f} %")
+            out(f"{name} rest {depth:5.1f} m: dynamic {dyn:9.3f} N, quasi-static {qs:9.3f} N,"
+                f" {100 * (dyn / qs - 1):+.2f} %")
         for segments, dt in ((25, 5e-4), (50, 2.5e-4), (100, 1.25e-4), (50, 1.25e-4)):
             dyn, qs = rest_force(p, 10.0, segments=segments, dt=dt)
-            print(f"{name} 10 m, {segments} segments, dt {dt:g} s: {dyn:9.3f} N "
-                  f"({100 * (dyn / qs - 1):+.2f} % of quasi-static)")
+            out(f"{name} 10 m, {segments} segments, dt {dt:g} s: {dyn:9.3f} N "
+                f"({100 * (dyn / qs - 1):+.2f} % of quasi-static)")
         for speed in (0.05, 0.1, 0.2):
             c, down, up = speed_coefficient(p, speed)
-            print(f"{name} speed coefficient at {speed:g} m/s: {c:+.2f} N per m/s "
-                  f"(down {down:.2f} N, up {up:.2f} N)")
-        print(f"{name} cost of a 1 ms step: {1e6 * step_cost(p):.1f} us")
+            out(f"{name} speed coefficient at {speed:g} m/s: {c:+.2f} N per m/s "
+                f"(down {down:.2f} N, up {up:.2f} N)")
+        out(f"{name} cost of a 1 ms step: {1e6 * step_cost(p):.1f} us")
+    names = {0: "quasi-static table", 2: "damped quasi-static"}
+    say("closed loop on the dynamic line against the quasi-static models (3 runs of 100 s)")
+    for m, miss in closed_loop_miss().items():
+        out(f"harmonic task, criterion gains, {names[m]} against the dynamic line: F_c "
+            f"{miss['F_c_rms_N']:.2f} N RMS ({miss['F_c_max_N']:.1f} N at most), y "
+            f"{100 * miss['y_rms_m']:.2f} cm RMS ({100 * miss['y_max_m']:.1f} cm at most)")
 
 
 if __name__ == "__main__":

@@ -1,4 +1,4 @@
-"""Refit of the thruster's constants with bounds on its operating point (issue 13).
+"""Refit of the thruster's constants with bounds on its operating point.
 
 ``python -m cosim.study.thruster_fit`` runs the fit (scipy differential evolution, a
 few minutes) and prints the constants and what they reach; :func:`operating_checks` is
@@ -125,13 +125,37 @@ def _cost(x, coarse: bool = True) -> float:
 
 def main() -> None:
     """Run the fit and print the constants and the checks."""
+    import sys
+    import time
+
     from scipy.optimize import differential_evolution, minimize
 
     bounds = [(lo, hi) for _, lo, hi in BOUNDS]
+    start, count = time.monotonic(), {"de": 0, "nm": 0}
+
+    def say(text: str) -> None:  # progress on stderr, the results alone on stdout
+        print(f"thruster_fit: {text} ({time.monotonic() - start:.0f} s)", file=sys.stderr,
+              flush=True)
+
+    # scipy's callbacks differ between versions in what they pass: only counted here.
+    def generation(*_args, **_kw) -> None:
+        count["de"] += 1
+        if count["de"] % 10 == 0:
+            say(f"global search, generation {count['de']} of at most 300")
+
+    def iteration(*_args, **_kw) -> None:
+        count["nm"] += 1
+        if count["nm"] % 250 == 0:
+            say(f"local polish, iteration {count['nm']} of at most 4000")
+
+    say("global search (differential evolution) started")
     res = differential_evolution(_cost, bounds, seed=13, maxiter=300, popsize=20, tol=1e-8,
-                                 polish=False)
+                                 polish=False, callback=generation)
+    say(f"global search done after {count['de']} generations; local polish (Nelder-Mead)")
     res2 = minimize(lambda x: _cost(x, coarse=False), res.x, method="Nelder-Mead",
-                    bounds=bounds, options={"maxiter": 4000, "xatol": 1e-7, "fatol": 1e-10})
+                    bounds=bounds, options={"maxiter": 4000, "xatol": 1e-7, "fatol": 1e-10},
+                    callback=iteration)
+    say("done")
     p = _params(res2.x)
     for f in fields(p):
         print(f"{f.name} = {getattr(p, f.name):.5g}")

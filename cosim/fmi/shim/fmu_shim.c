@@ -32,6 +32,7 @@
 #include <errno.h>
 #include <dlfcn.h>
 #include <stdint.h>
+#include <limits.h>
 #include <math.h>
 #include <pthread.h>
 #include <stdarg.h>
@@ -62,17 +63,28 @@ typedef struct Wrap {
     fmi2CallbackFunctions mine;
     int error_logged;
     int dead;
+    int inner_spent;  /* pythonfmu's binary answered fmi2Fatal: it released its Python objects */
     int host_logging; /* the host's loggingOn: gates messages below fmi2Warning */
     char name[256];   /* the instance name, for the shim's own messages */
-    int terminated;   /* fmi2Terminate succeeded: only getters, reset and free remain */
+    int phase;        /* where in FMI 2.0's state machine: PHASE_* */
     int have_time;    /* next_time is known (after fmi2SetupExperiment or a step) */
     double next_time; /* the communication point the next fmi2DoStep must start at (s) */
     double last_ok;   /* fmi2LastSuccessfulTime (s): NaN before the first step */
     int wants_term;   /* fmi2Terminated: a step failed */
     char module[256]; /* the slave module (resources/slavemodule.txt) */
+    char guid[64];    /* the GUID it was instantiated with (an FMU state carries it) */
     struct Fast *fast; /* the fast path, NULL when the slave offers none */
     struct Wrap *next_live;
 } Wrap;
+
+/* FMI 2.0's co-simulation states as the calls that move between them see them: after
+ * fmi2Instantiate (and fmi2Reset), in initialization mode, stepping (stepComplete and the
+ * step's failures), terminated. */
+enum { PHASE_INSTANTIATED, PHASE_INITIALIZING, PHASE_STEPPING, PHASE_TERMINATED, PHASES };
+static const char *const PHASE_NAMES[PHASES] = {
+    "instantiated (fmi2EnterInitializationMode comes first)",
+    "in initialization mode (fmi2ExitInitializationMode ends it)",
+    "initialized (stepping)", "terminated (fmi2Reset or fmi2FreeInstance, or read its values)"};
 
 /* Every live instance: a freed or foreign pointer is refused, never dereferenced. */
 static Wrap *live;
@@ -577,6 +589,17 @@ static fmi2Status settle(Wrap *w, fmi2Status s)
     return s;
 }
 
+/* settle for a status from pythonfmu's binary. Its exception handler releases the slave,
+ * its class and its message list without forgetting them; its destructor (our
+ * fmi2FreeInstance) would release them a second time, and the freed class, still in its
+ * module's namespace, crashes the host's next garbage collection. */
+static fmi2Status from_inner(Wrap *w, fmi2Status s)
+{
+    if (s == fmi2Fatal)
+        w->inner_spent = 1;
+    return settle(w, s);
+}
+
 #define GUARD(c)                                                                           \
     Wrap *w = (Wrap *)(c);                                                                 \
     if (w == NULL || !is_live(w))                                                          \
@@ -604,7 +627,8 @@ typedef void *PyObj;
     X(char *, PyBytes_AsString, (PyObj)) X(long, PyBytes_Size, (PyObj))                     \
     X(PyObj, PyTuple_GetItem, (PyObj, long)) X(long, PyTuple_Size, (PyObj))                 \
     X(int, PyObject_IsTrue, (PyObj)) X(long, PyList_Size, (PyObj))                          \
-    X(PyObj, PyObject_Repr, (PyObj)) X(void, Py_IncRef, (PyObj))
+    X(PyObj, PyObject_Repr, (PyObj)) X(void, Py_IncRef, (PyObj))                            \
+    X(PyObj, PyBytes_FromStringAndSize, (const char *, long))
 #define PY_DECLARE(ret, name, args) ret(*name) args;
 typedef struct {
     PY_API(PY_DECLARE)
@@ -1005,6 +1029,7 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid,
     w->host_logging = loggingOn;
     w->last_ok = NAN;
     read_resource(resources, "slavemodule.txt", w->module, sizeof w->module);
+    snprintf(w->guid, sizeof w->guid, "%s", guid != NULL ? guid : "");
     w->inner = p_fmi2Instantiate(name, type, guid, resources, &w->mine, visible, fmi2True);
     if (w->inner == NULL) {
         free(w);
@@ -1027,7 +1052,8 @@ void fmi2FreeInstance(fmi2Component c)
     if (w == NULL || !unlink_live(w)) /* freed already, or not ours: nothing to touch */
         return;
     fast_drop(w);
-    p_fmi2FreeInstance(w->inner);
+    if (!w->inner_spent) /* else its C++ object is left: a few bytes, no Python reference */
+        p_fmi2FreeInstance(w->inner);
     free(w);
     release_inner();
 }
@@ -1039,16 +1065,25 @@ void fmi2FreeInstance(fmi2Component c)
         SYNC                                                                               \
         if (p_##name == NULL)                                                              \
             return fmi2Error;                                                              \
-        return settle(w, p_##name args);                                                   \
+        return from_inner(w, p_##name args);                                               \
     }
 
 /* After fmi2Terminate the FMI 2.0 state machine allows the getters (the final values),
  * fmi2SetDebugLogging, the status queries, fmi2Reset and fmi2FreeInstance only;
  * pythonfmu's binary answered fmi2OK to the rest and went on. */
 #define NOT_TERMINATED(name)                                                               \
-    if (w->terminated) {                                                                   \
-        say(w, fmi2Error, "%s refused: the instance is terminated (fmi2Reset or "          \
-                          "fmi2FreeInstance, or read its values)", name);                  \
+    if (w->phase == PHASE_TERMINATED) {                                                    \
+        say(w, fmi2Error, "%s refused: the instance is %s", name,                          \
+            PHASE_NAMES[PHASE_TERMINATED]);                                                \
+        return fmi2Error;                                                                  \
+    }
+
+/* A call the state machine allows in one state only (pythonfmu's binary answered fmi2OK
+ * out of order: exit without enter, enter twice, terminate before initializing, a
+ * setupExperiment after initialization that moved the clock). */
+#define IN_PHASE(name, wanted)                                                             \
+    if (w->phase != (wanted)) {                                                            \
+        say(w, fmi2Error, "%s refused: the instance is %s", name, PHASE_NAMES[w->phase]);  \
         return fmi2Error;                                                                  \
     }
 
@@ -1061,7 +1096,7 @@ void fmi2FreeInstance(fmi2Component c)
         SYNC                                                                               \
         if (p_##name == NULL)                                                              \
             return fmi2Error;                                                              \
-        return settle(w, p_##name args);                                                   \
+        return from_inner(w, p_##name args);                                               \
     }
 
 fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t n, const fmi2String cats[])
@@ -1069,36 +1104,60 @@ fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t n, const 
     GUARD(c)
     SYNC
     w->host_logging = on;
-    return settle(w, p_fmi2SetDebugLogging(w->inner, fmi2True, n, cats));
+    return from_inner(w, p_fmi2SetDebugLogging(w->inner, fmi2True, n, cats));
 }
 fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean tolDef, fmi2Real tol, fmi2Real start,
                                fmi2Boolean stopDef, fmi2Real stop)
 {
     GUARD(c)
-    NOT_TERMINATED("fmi2SetupExperiment")
+    IN_PHASE("fmi2SetupExperiment", PHASE_INSTANTIATED)
     if (!isfinite(start)) {
         say(w, fmi2Error, "fmi2SetupExperiment refused: startTime %g s is not finite", start);
         return fmi2Error;
     }
     SYNC
-    fmi2Status s = settle(w, p_fmi2SetupExperiment(w->inner, tolDef, tol, start, stopDef, stop));
+    fmi2Status s =
+        from_inner(w, p_fmi2SetupExperiment(w->inner, tolDef, tol, start, stopDef, stop));
     if (s <= fmi2Warning) {
         w->have_time = 1;
         w->next_time = start;
     }
     return s;
 }
-FORWARD_LIVE(fmi2EnterInitializationMode, (fmi2Component c), (w->inner))
-FORWARD_LIVE(fmi2ExitInitializationMode, (fmi2Component c), (w->inner))
+/* One of the two calls around initialization mode: forwarded in its phase, then on. */
+static fmi2Status initialization(Wrap *w, fmi2Status (*call)(fmi2Component), int to)
+{
+    SYNC
+    if (call == NULL)
+        return fmi2Error;
+    fmi2Status s = from_inner(w, call(w->inner));
+    if (s <= fmi2Warning)
+        w->phase = to;
+    return s;
+}
+
+fmi2Status fmi2EnterInitializationMode(fmi2Component c)
+{
+    GUARD(c)
+    IN_PHASE("fmi2EnterInitializationMode", PHASE_INSTANTIATED)
+    return initialization(w, p_fmi2EnterInitializationMode, PHASE_INITIALIZING);
+}
+
+fmi2Status fmi2ExitInitializationMode(fmi2Component c)
+{
+    GUARD(c)
+    IN_PHASE("fmi2ExitInitializationMode", PHASE_INITIALIZING)
+    return initialization(w, p_fmi2ExitInitializationMode, PHASE_STEPPING);
+}
 
 fmi2Status fmi2Terminate(fmi2Component c)
 {
     GUARD(c)
-    NOT_TERMINATED("fmi2Terminate")
+    IN_PHASE("fmi2Terminate", PHASE_STEPPING)
     SYNC
-    fmi2Status s = settle(w, p_fmi2Terminate(w->inner));
+    fmi2Status s = from_inner(w, p_fmi2Terminate(w->inner));
     if (s <= fmi2Warning)
-        w->terminated = 1;
+        w->phase = PHASE_TERMINATED;
     return s;
 }
 
@@ -1106,7 +1165,7 @@ fmi2Status fmi2Reset(fmi2Component c)
 {
     GUARD(c)
     SYNC
-    fmi2Status s = settle(w, p_fmi2Reset(w->inner));
+    fmi2Status s = from_inner(w, p_fmi2Reset(w->inner));
     if (s != fmi2Fatal) { /* pythonfmu's binary has made a new slave: claim it */
         fast_drop(w);
         w->fast = fast_claim(w);
@@ -1114,7 +1173,7 @@ fmi2Status fmi2Reset(fmi2Component c)
             say(w, fmi2OK, "fmi2Reset: a new slave; %s", fast_text(w));
     }
     if (s <= fmi2Warning)
-        w->terminated = w->have_time = 0;
+        w->phase = w->have_time = 0; /* PHASE_INSTANTIATED */
     return s;
 }
 /* Get and set: through the fast path when it holds every value reference asked for. */
@@ -1138,7 +1197,7 @@ fmi2Status fmi2Reset(fmi2Component c)
         SYNC                                                                               \
         if (p_##name == NULL)                                                              \
             return fmi2Error;                                                              \
-        return settle(w, p_##name(w->inner, vr, n, v));                                    \
+        return from_inner(w, p_##name(w->inner, vr, n, v));                                \
     }
 #define SETTER(name, ctype, kind)                                                          \
     fmi2Status name(fmi2Component c, const fmi2ValueReference vr[], size_t n,              \
@@ -1160,7 +1219,7 @@ fmi2Status fmi2Reset(fmi2Component c)
         SYNC                                                                               \
         if (p_##name == NULL)                                                              \
             return fmi2Error;                                                              \
-        return settle(w, p_##name(w->inner, vr, n, v));                                    \
+        return from_inner(w, p_##name(w->inner, vr, n, v));                                \
     }
 GETTER(fmi2GetReal, fmi2Real, KIND_REAL, x)
 GETTER(fmi2GetInteger, fmi2Integer, KIND_INTEGER, (fmi2Integer)x)
@@ -1173,20 +1232,23 @@ FORWARD(fmi2GetString, (fmi2Component c, const fmi2ValueReference vr[], size_t n
 FORWARD_LIVE(fmi2SetString, (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2String v[]),
         (w->inner, vr, n, v))
 /* An FMU state: the slave's (pythonfmu's binary keeps the Python object the slave's
- * _get_fmu_state returns) and the shim's own clock and terminated flag, which a restored
- * state brings back with it. Serialized as a header before the slave's bytes. */
+ * _get_fmu_state returns) and the shim's own clock and phase, which a restored
+ * state brings back with it. Serialized as a header (a magic naming the format, the FMU's
+ * GUID, the clock) before the slave's document, data only (paramspec/fmu_state.py): a
+ * state travels as a file, so reading one checks all of it and never runs code. */
 typedef struct {
     fmi2FMUstate inner;
-    int have_time, terminated;
+    int have_time, phase;
     double next_time;
 } ShimState;
 
 typedef struct {
     char magic[8];
+    char guid[64]; /* NUL-padded */
     double next_time;
-    int32_t have_time, terminated;
+    int32_t have_time, phase;
 } StateHeader;
-static const char STATE_MAGIC[8] = "rovshim1";
+static const char STATE_MAGIC[8] = "rovfmus3";
 
 fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *s)
 {
@@ -1198,16 +1260,19 @@ fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *s)
     if (st != NULL && st->inner != NULL)
         p_fmi2FreeFMUstate(w->inner, &st->inner);
     fmi2FMUstate inner = NULL;
-    fmi2Status r = settle(w, p_fmi2GetFMUstate(w->inner, &inner));
-    if (r > fmi2Warning)
+    fmi2Status r = from_inner(w, p_fmi2GetFMUstate(w->inner, &inner));
+    if (r > fmi2Warning) { /* the slave refused (logged why): no state for the host */
+        if (inner != NULL)
+            p_fmi2FreeFMUstate(w->inner, &inner);
         return r;
+    }
     if (st == NULL && (st = (ShimState *)calloc(1, sizeof *st)) == NULL) {
         p_fmi2FreeFMUstate(w->inner, &inner);
         return fmi2Error;
     }
     st->inner = inner;
     st->have_time = w->have_time;
-    st->terminated = w->terminated;
+    st->phase = w->phase;
     st->next_time = w->next_time;
     *s = st;
     return r;
@@ -1222,10 +1287,10 @@ fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate s)
         say(w, fmi2Error, "fmi2SetFMUstate refused: no FMU state given");
         return fmi2Error;
     }
-    fmi2Status r = settle(w, p_fmi2SetFMUstate(w->inner, st->inner));
+    fmi2Status r = from_inner(w, p_fmi2SetFMUstate(w->inner, st->inner));
     if (r <= fmi2Warning) {
         w->have_time = st->have_time;
-        w->terminated = st->terminated;
+        w->phase = st->phase;
         w->next_time = st->next_time;
     }
     return r;
@@ -1238,7 +1303,9 @@ fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *s)
     if (s == NULL || *s == NULL)
         return fmi2OK;
     ShimState *st = (ShimState *)*s;
-    fmi2Status r = st->inner != NULL ? settle(w, p_fmi2FreeFMUstate(w->inner, &st->inner)) : fmi2OK;
+    fmi2Status r = st->inner != NULL
+                       ? from_inner(w, p_fmi2FreeFMUstate(w->inner, &st->inner))
+                       : fmi2OK;
     free(st);
     *s = NULL;
     return r;
@@ -1252,7 +1319,7 @@ fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate s, size_t *s
     if (st == NULL || size == NULL)
         return fmi2Error;
     size_t n = 0;
-    fmi2Status r = settle(w, p_fmi2SerializedFMUstateSize(w->inner, st->inner, &n));
+    fmi2Status r = from_inner(w, p_fmi2SerializedFMUstateSize(w->inner, st->inner, &n));
     *size = n + sizeof(StateHeader);
     return r;
 }
@@ -1268,12 +1335,46 @@ fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate s, fmi2Byte b[], 
         return fmi2Error;
     }
     StateHeader h;
+    memset(&h, 0, sizeof h);
     memcpy(h.magic, STATE_MAGIC, sizeof h.magic);
+    memcpy(h.guid, w->guid, strnlen(w->guid, sizeof h.guid));
     h.next_time = st->next_time;
     h.have_time = st->have_time;
-    h.terminated = st->terminated;
+    h.phase = st->phase;
     memcpy(b, &h, sizeof h);
-    return settle(w, p_fmi2SerializeFMUstate(w->inner, st->inner, b + sizeof h, size - sizeof h));
+    return from_inner(w, p_fmi2SerializeFMUstate(w->inner, st->inner, b + sizeof h,
+                                                 size - sizeof h));
+}
+
+/* Why the slave cannot read the serialized document ``body`` (the reason into ``why``),
+ * or 0 if it can: its module's _rovfmu_check_state is asked (GIL held for the call). */
+static int state_refused(Wrap *w, const char *body, size_t n, char *why, size_t cap)
+{
+    pthread_once(&api_once, resolve_api);
+    if (w->module[0] == '\0' || py.PyGILState_Ensure == NULL
+        || py.PyBytes_FromStringAndSize == NULL || n > (size_t)LONG_MAX)
+        return 0; /* nothing to ask: the slave's own deserialization decides */
+    int gil = py.PyGILState_Ensure();
+    PyObj mod = py.PyImport_ImportModule(w->module);
+    PyObj check = mod != NULL ? py.PyObject_GetAttrString(mod, "_rovfmu_check_state") : NULL;
+    PyObj data = check != NULL ? py.PyBytes_FromStringAndSize(body, (long)n) : NULL;
+    PyObj res = data != NULL ? py.PyObject_CallFunction(check, "O", data) : NULL;
+    int refused = 0;
+    if (data != NULL && res == NULL) {
+        snprintf(why, cap, "the state could not be checked");
+        refused = 1;
+    } else if (res != NULL && py.PyObject_IsTrue(res) == 1) {
+        const char *text = py.PyUnicode_AsUTF8(res);
+        snprintf(why, cap, "%s", text != NULL ? text : "the state was refused");
+        refused = 1;
+    }
+    PyObj objs[] = {mod, check, data, res};
+    for (size_t i = 0; i < sizeof objs / sizeof objs[0]; i++)
+        if (objs[i] != NULL)
+            py.Py_DecRef(objs[i]);
+    py.PyErr_Clear();
+    py.PyGILState_Release(gil);
+    return refused;
 }
 
 fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte b[], size_t size,
@@ -1282,14 +1383,36 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte b[], size_t s
     GUARD(c)
     SYNC
     StateHeader h;
-    if (b == NULL || s == NULL || size < sizeof h ||
-        memcmp(memcpy(&h, b, sizeof h), STATE_MAGIC, sizeof h.magic) != 0) {
-        say(w, fmi2Error, "fmi2DeSerializeFMUstate refused: %zu bytes that this FMU did not "
-                          "serialize", size);
+    if (b == NULL || s == NULL) {
+        say(w, fmi2Error, "fmi2DeSerializeFMUstate refused: no bytes or no place for the state");
+        return fmi2Error;
+    }
+    if (size < sizeof h || memcmp(b, STATE_MAGIC, sizeof h.magic) != 0) {
+        say(w, fmi2Error, "fmi2DeSerializeFMUstate refused: %zu bytes that are not a state "
+                          "this FMU serialized (a state starts with %zu bytes of header, "
+                          "\"rovfmus3\" first)", size, sizeof h);
+        return fmi2Error;
+    }
+    memcpy(&h, b, sizeof h);
+    h.guid[sizeof h.guid - 1] = '\0';
+    if (strcmp(h.guid, w->guid) != 0) {
+        say(w, fmi2Error, "fmi2DeSerializeFMUstate refused: a state of another FMU (GUID %s; "
+                          "this one's is %s)", h.guid, w->guid);
+        return fmi2Error;
+    }
+    if (!isfinite(h.next_time) || (h.have_time != 0 && h.have_time != 1)
+        || h.phase < 0 || h.phase >= PHASES) {
+        say(w, fmi2Error, "fmi2DeSerializeFMUstate refused: its clock is not one this FMU "
+                          "writes");
+        return fmi2Error;
+    }
+    char why[1024];
+    if (state_refused(w, b + sizeof h, size - sizeof h, why, sizeof why)) {
+        say(w, fmi2Error, "fmi2DeSerializeFMUstate refused: %s", why);
         return fmi2Error;
     }
     fmi2FMUstate inner = NULL;
-    fmi2Status r = settle(w, p_fmi2DeSerializeFMUstate(w->inner, b + sizeof h, size - sizeof h,
+    fmi2Status r = from_inner(w, p_fmi2DeSerializeFMUstate(w->inner, b + sizeof h, size - sizeof h,
                                                         &inner));
     if (r > fmi2Warning)
         return r;
@@ -1300,7 +1423,7 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte b[], size_t s
     }
     st->inner = inner;
     st->have_time = h.have_time;
-    st->terminated = h.terminated;
+    st->phase = h.phase;
     st->next_time = h.next_time;
     *s = st;
     return r;
@@ -1319,7 +1442,7 @@ FORWARD(fmi2GetRealOutputDerivatives,
 fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean noSet)
 {
     GUARD(c)
-    NOT_TERMINATED("fmi2DoStep")
+    IN_PHASE("fmi2DoStep", PHASE_STEPPING)
     /* The step must start where the last one ended (where the experiment starts), within
      * a relative 1e-9: a master that sums its steps stays far inside that. */
     if (!isfinite(t) || (w->have_time && fabs(t - w->next_time) >
@@ -1345,6 +1468,8 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean noSet
             s = fmi2Discard; /* the slave's do_step returned False, as in pythonfmu */
     } else {
         s = p_fmi2DoStep(w->inner, t, h, noSet);
+        if (s == fmi2Fatal)
+            w->inner_spent = 1;
     }
     if (s == fmi2OK) {
         w->last_ok = t + h;
@@ -1373,7 +1498,7 @@ FORWARD(fmi2GetStatus, (fmi2Component c, const fmi2StatusKind k, fmi2Status *v),
         SYNC                                                                               \
         if (p_##name == NULL)                                                              \
             return fmi2Error;                                                              \
-        return settle(w, p_##name(w->inner, k, v));                                        \
+        return from_inner(w, p_##name(w->inner, k, v));                                    \
     }
 OWN_STATUS(fmi2GetRealStatus, fmi2Real, fmi2LastSuccessfulTime, w->last_ok)
 OWN_STATUS(fmi2GetBooleanStatus, fmi2Boolean, fmi2Terminated, w->wants_term ? fmi2True : fmi2False)

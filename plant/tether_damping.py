@@ -1,0 +1,182 @@
+"""The quasi-static tether's speed terms, measured on the dynamic line (tether_model = 2).
+
+In motion a lumped-mass line's vertical force on the ROV differs from the quasi-static
+one mostly by terms in the ROV's vertical speed: a damping, odd in the speed, and the
+line's own extra drag when it is dragged through the water either way, even in it::
+
+    F_c = F_qs(d) - c(d) v + q(d) v^2        (v up, d the depth)
+
+Both are measured here on MoorDyn (:mod:`plant.tether_dynamic`): the ROV end is driven
+down through the depth range at a constant :data:`SPEED`, and in a second run up
+through it, each after :data:`RUN_IN` seconds of the same motion (the line's memory of
+the start is 5-10 s); at each depth of the grid the two forces give
+
+    c(d) = (F_down(d) - F_up(d)) / (2 SPEED)
+    q(d) = ((F_down(d) + F_up(d)) / 2 - F_qs(d)) / SPEED^2
+
+Between the grid's depths both are linear, beyond them constant. The measurement costs
+about 90 s of line time (about 10 s of wall time); the result is kept in the tether
+cache's folder (``damping/``), keyed by everything that sets it, with a checksum of its
+numbers, as the tables are (:mod:`plant.tether_cache`).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import json
+import math
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+from plant.tether_cache import cache_root, read_entry, write_entry
+from plant.tether_dynamic import (
+    DynamicTether,
+    DynamicTetherConfig,
+    DynamicTetherError,
+    moordyn_problem,
+)
+
+__all__ = ["HALF_RANGE", "RUN_IN", "SPEED", "DampingTable", "cached_damping", "measure"]
+
+#: m/s, about the speeds of the harmonic task (0.3-0.4 m/s): at 10 m the damping is
+#: 207.7 / 209.0 / 210.1 N s/m at 0.1 / 0.3 / 0.4 m/s, but the even term is not quite
+#: quadratic at low speed (q = 98 / 135 / 142 / 144 N s^2/m^2 at 0.1 / 0.2 / 0.3 / 0.4 m/s)
+SPEED = 0.3
+#: s of the motion before the first depth of the grid: the line forgets its start in 5-10 s
+#: (with 20 s, c at 5-12.5 m is the same to 0.01 N s/m)
+RUN_IN = 10.0
+HALF_RANGE = 5.0  # m, the grid spans the initial depth +- this (within the line's reach)
+GRID_STEP = 0.5  # m
+STEP = 1e-3  # s, the ends' communication step
+
+
+@dataclass(frozen=True)
+class DampingTable:
+    """``c(d)`` on a depth grid.
+
+    Attributes
+    ----------
+    depths : tuple of float
+        Depths of the grid (m, increasing).
+    c : tuple of float
+        The damping there (N s/m; the force changes by ``-c v``).
+    q : tuple of float
+        The even term there (N s^2/m^2; the force changes by ``+q v^2``).
+    """
+
+    depths: tuple[float, ...]
+    c: tuple[float, ...]
+    q: tuple[float, ...]
+
+    def _at(self, values: tuple[float, ...], depth: float) -> float:
+        d = self.depths
+        if depth <= d[0]:
+            return values[0]
+        if depth >= d[-1]:
+            return values[-1]
+        i = min(int((depth - d[0]) / (d[1] - d[0])), len(d) - 2)
+        f = (depth - d[i]) / (d[i + 1] - d[i])
+        return values[i] + f * (values[i + 1] - values[i])
+
+    def speed_force(self, depth: float, v: float) -> float:
+        """The speed terms ``-c v + q v^2`` (N) at ``depth`` (m) and vertical speed ``v``
+        (m/s, up): linear in depth between the grid's depths, constant beyond them."""
+        return (self._at(self.q, depth) * v - self._at(self.c, depth)) * v
+
+
+def _grid(depth0: float, reach: float) -> list[float]:
+    # The descent starts RUN_IN seconds above the grid, below the surface.
+    lo = max(SPEED * RUN_IN + GRID_STEP, depth0 - HALF_RANGE)
+    hi = min(depth0 + HALF_RANGE, reach)
+    n = max(2, math.floor((hi - lo) / GRID_STEP + 1e-9) + 1)
+    return [lo + i * GRID_STEP for i in range(n)]
+
+
+def measure(cfg: DynamicTetherConfig, table, depth0: float, U: float,
+            towed: tuple[float, float] | None, reach: float) -> DampingTable:
+    """Measure ``c(d)`` and ``q(d)`` on the grid around ``depth0`` (m) for the line
+    ``cfg`` in the flow ``U`` (m/s); ``table`` is the quasi-static table of the same line
+    (:class:`plant.tether.TetherTable`: the ROV's horizontal distance at rest and
+    ``F_qs``), ``towed`` as :class:`plant.tether_dynamic.DynamicTether` takes it,
+    ``reach`` the deepest depth (m) the grid may go to.
+
+    Raises
+    ------
+    plant.tether_dynamic.DynamicTetherError
+        If moordyn cannot run the line.
+    """
+    grid = _grid(depth0, reach)
+    runs = []
+    for v in (-SPEED, SPEED):  # down (v is up, the depth grows), then up
+        first = grid[0] if v < 0 else grid[-1]
+        start = min(first + v * RUN_IN, reach)  # RUN_IN seconds before the grid's first depth
+        root = cache_root()
+        line = DynamicTether(cfg, table.offset(start), start, U, towed=towed,
+                             cache=root / "moordyn" if root is not None else None)
+        try:
+            forces, depth, k = {}, start, 0
+            targets = grid if v < 0 else grid[::-1]
+            j = 0
+            while j < len(targets):
+                depth = start - v * k * STEP
+                F = line.advance(STEP, depth, v)
+                k += 1
+                reached = start - v * k * STEP  # where the end is at the step's end
+                while j < len(targets) and ((v < 0 and reached >= targets[j])
+                                            or (v > 0 and reached <= targets[j])):
+                    forces[targets[j]] = F
+                    j += 1
+        finally:
+            line.close()
+        runs.append(forces)
+    down, up = runs
+    return DampingTable(
+        tuple(grid), tuple((down[d] - up[d]) / (2.0 * SPEED) for d in grid),
+        tuple((0.5 * (down[d] + up[d]) - table.force(d)) / SPEED**2 for d in grid))
+
+
+def _entry(cfg: DynamicTetherConfig, depth0: float, U: float, towed, reach: float) -> str:
+    text = json.dumps({"cfg": asdict(cfg), "depth0": depth0, "U": U, "towed": towed,
+                       "reach": reach, "code": _CODE, "speed": SPEED, "run_in": RUN_IN},
+                      sort_keys=True, default=str)
+    return hashlib.sha256(text.encode()).hexdigest()[:32] + ".json"
+
+
+def cached_damping(cfg: DynamicTetherConfig, table, depth0: float, U: float,
+                   towed: tuple[float, float] | None, reach: float) -> DampingTable:
+    """:func:`measure`'s table, from the cache when it holds a good one (and kept there).
+
+    Raises
+    ------
+    plant.tether_dynamic.DynamicTetherError
+        If it must be measured and moordyn cannot run the line.
+    """
+    root = cache_root()
+    path = root / "damping" / _entry(cfg, depth0, U, towed, reach) if root is not None else None
+    record = read_entry(path) if path is not None else None
+    if record is not None:
+        with contextlib.suppress(ValueError, KeyError, TypeError):
+            found = DampingTable(*(tuple(float(x) for x in record[k])
+                                   for k in ("depths", "c", "q")))
+            if (len(found.depths) == len(found.c) == len(found.q) >= 2
+                    and found.depths == tuple(_grid(depth0, reach))
+                    and all(math.isfinite(x) for x in (*found.c, *found.q))):
+                return found
+    problem = moordyn_problem()
+    if problem is not None:  # measured on the dynamic line: say why it cannot be
+        raise DynamicTetherError(
+            f"the damped quasi-static tether (tether_model = 2) measures its speed damping "
+            f"once on the dynamic line: {problem}")
+    found = measure(cfg, table, depth0, U, towed, reach)
+    if path is not None:
+        write_entry(path, asdict(found))
+    return found
+
+
+#: In an FMU this module is ``<bundle>.plant.tether_damping``: its imports name the
+#: bundle, which the hash leaves out, so that an FMU and the source tree share entries.
+_BUNDLE = __name__.removesuffix("plant.tether_damping")
+_CODE = hashlib.sha256(b"".join(
+    Path(m).read_bytes().replace(f"from {_BUNDLE}".encode(), b"from ")
+    for m in (__file__, Path(__file__).with_name("tether_dynamic.py")))).hexdigest()[:16]

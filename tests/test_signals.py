@@ -1,0 +1,137 @@
+"""A stop signal is not an error (cosim/stopping.py): wherever it lands, the command ends
+with 128 + N and one ``error:`` line naming it; a simulation that completed keeps its
+files, marked completed; an FMU's initialization ends at once."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+from patience import hang_guard
+
+
+def _start(*args, env=None):
+    return subprocess.Popen([sys.executable, "-m", "cosim", *args], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, env=env)
+
+
+def _wait_for(proc, needle: str, quiet_s: float) -> list[str]:
+    """stderr lines up to the first that holds ``needle`` (the child stops otherwise)."""
+    lines, deadline = [], time.monotonic() + hang_guard(quiet_s)
+    while time.monotonic() < deadline:
+        line = proc.stderr.readline()
+        if not line:
+            break
+        lines.append(line)
+        if needle in line:
+            return lines
+    proc.kill()
+    pytest.fail(f"{needle!r} never came: {''.join(lines)}")
+
+
+def _error_lines(err: str) -> list[str]:
+    return [x for x in err.splitlines() if x.startswith("error:")]
+
+
+def test_a_signal_while_the_figure_is_drawn_keeps_the_completed_run(tmp_path, fmu_dir):
+    """SIGTERM right after "simulated in" (the JSON and the figure come next): the run is
+    kept, marked completed, with every row; the command ends 143 with one error line and
+    runs no further scenario."""
+    proc = _start("run", "--scenario", "all", "--duration", "20", "--out", str(tmp_path),
+                  "--fmu-dir", str(fmu_dir))
+    _wait_for(proc, "simulated in", 30)
+    proc.send_signal(signal.SIGTERM)
+    table, rest = proc.communicate(timeout=hang_guard(3))
+    assert proc.returncode == 143, rest
+    errors = _error_lines(rest)
+    assert len(errors) == 1 and "interrupted by SIGTERM" in errors[0], rest
+    folder = tmp_path / "lfm"
+    report = json.loads((folder / "step.json").read_text())
+    assert report["status"] == report["run"]["status"] == "completed"
+    assert report["steps"] == 20_000
+    lines = (folder / "step.csv").read_text().splitlines()
+    assert len(lines) == 1 + 2_001  # the default 10 ms rows
+    # The table says what became of each scenario: step completed, the rest not run.
+    rows = {line.split()[0]: line.split()[-2:] for line in table.splitlines()[1:]
+            if line and not line.startswith("results in")}
+    assert rows["step"][-1] == "completed" and rows["harmonic"] == ["not", "run"], table
+    assert max(map(len, table.splitlines()[:-1])) <= 100, table
+    assert not (folder / "harmonic.json").exists()  # nothing more was run
+    index = json.loads((folder / "index.json").read_text())
+    assert list(index["files"]) == ["step"] and index["files"]["step"]["status"] == "completed"
+
+
+def test_a_long_initialization_ends_at_once_on_a_signal(tmp_path, fmu_dir):
+    """The dynamic tether settling at a tenth of its step (10 times the work, 10-30 s
+    quiet, nothing cached): SIGINT while it settles ends the command within a few
+    seconds, 130, one error line, no file but the lock's folder."""
+    env = {**os.environ, "ROV_LFM_CACHE_DIR": ""}
+    proc = _start("run", "--scenario", "step-dynamic", "--duration", "1", "--no-plot",
+                  "--set", "plant.tether_dt=2.5e-5", "--out", str(tmp_path),
+                  "--fmu-dir", str(fmu_dir), env=env)
+    _wait_for(proc, "[1/1] step-dynamic", 30)
+    time.sleep(1.0)  # into the settling
+    t0 = time.monotonic()
+    proc.send_signal(signal.SIGINT)
+    _, rest = proc.communicate(timeout=hang_guard(3))
+    assert time.monotonic() - t0 < hang_guard(0.25)  # 5 s quiet: not the settling's 10-30
+    assert proc.returncode == 130, rest
+    errors = _error_lines(rest)
+    assert len(errors) == 1 and "interrupted by SIGINT" in errors[0], rest
+    assert "invalid" not in rest and "Traceback" not in rest
+    assert not list((tmp_path / "lfm").glob("step-dynamic.*"))
+
+
+def test_compare_ends_128_plus_n_with_one_error_line(tmp_path, fmu_dir):
+    proc = _start("compare", "--scenario", "step", "--scenario", "harmonic", "--controller",
+                  "lfm", "--controller", "pid", "--duration", "100", "--no-plot", "--out",
+                  str(tmp_path / "c"), "--fmu-dir", str(fmu_dir))
+    _wait_for(proc, "step/lfm: overshoot", 60)
+    proc.send_signal(signal.SIGHUP)
+    _, rest = proc.communicate(timeout=hang_guard(3))
+    assert proc.returncode == 129, rest
+    errors = _error_lines(rest)
+    assert len(errors) == 1 and "SIGHUP" in errors[0], rest
+
+
+def test_bench_ends_128_plus_n_with_one_error_line(tmp_path, fmu_dir):
+    """Before: exit 2. The signal lands in the measurement (a second of steps a driver)."""
+    scratch = tmp_path / "tmp"
+    scratch.mkdir()
+    proc = subprocess.Popen([sys.executable, "-m", "cosim", "bench", "--steps", "100000",
+                             "--repeats", "1", "--json", str(tmp_path / "b.json"),
+                             "--fmu-dir", str(fmu_dir)], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True,
+                            env={**os.environ, "TMPDIR": str(scratch)})
+    time.sleep(3.0)
+    proc.send_signal(signal.SIGTERM)
+    _, rest = proc.communicate(timeout=hang_guard(3))
+    assert proc.returncode == 143, rest
+    errors = _error_lines(rest)
+    assert len(errors) == 1 and "interrupted by SIGTERM" in errors[0], rest
+    assert "Traceback" not in rest and not (tmp_path / "b.json").exists()
+    time.sleep(0.5)
+    assert list(scratch.iterdir()) == []  # the drivers' scratch folders went too
+
+
+def test_outside_a_deferred_block_a_signal_raises_at_once():
+    """After deferred blocks, nested or not, have ended, the handler raises again (the
+    block's depth count back at zero); inside one it only records the signal."""
+    from cosim import stopping
+
+    try:
+        with stopping.deferred():
+            with stopping.deferred():
+                pass
+            stopping._handler(signal.SIGTERM, None)  # inside: recorded, not raised
+            assert stopping.received() == signal.SIGTERM
+        stopping.reset()
+        with pytest.raises(stopping.Interrupted):
+            stopping._handler(signal.SIGTERM, None)
+    finally:
+        stopping.reset()
