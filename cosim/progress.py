@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import TextIO
 
 __all__ = ["Counter", "Progress", "Tracker", "format_seconds"]
@@ -33,26 +33,32 @@ def _factor(r: float) -> str:
 
 
 class Tracker:
-    """The progress of one command made of several runs (``items``, ``total_steps`` in all).
+    """The progress of one command made of several runs, planned up front.
 
-    :meth:`item` starts the next run and returns its :class:`Progress`; the command's ETA
-    comes from the steps done so far over the time taken so far. With ``closing_lines``
-    each run ends with a line of its wall time and real-time factor; a caller that writes
-    its own line per run (``compare``'s row) turns them off.
+    ``plan`` gives each run's steps and its kind (what sets its cost per step, e.g. the
+    plant's tether model). :meth:`item` starts the next run and returns its
+    :class:`Progress`. The command's ETA comes from measured runs only: each run's whole
+    wall time (start-up, stepping and what its command does after it, until the next run
+    starts) per step, by kind; a kind still running counts at its running rate; runs of a
+    kind not measured yet are named, not guessed. With ``closing_lines`` each run ends
+    with a line of its wall time and real-time factor; a caller that writes its own line
+    per run (``compare``'s row) turns them off.
     """
 
-    def __init__(self, items: int, total_steps: int, *, quiet: bool = False,
+    def __init__(self, plan: Sequence[tuple[int, str]], *, quiet: bool = False,
                  stream: TextIO | None = None, tty: bool | None = None,
                  plain_every: float = 10.0, closing_lines: bool = True,
                  clock: Callable[[], float] = time.monotonic) -> None:
-        self.items, self.total_steps = items, max(1, total_steps)
+        self.plan = [(max(1, steps), kind) for steps, kind in plan]
+        self.items = len(self.plan)
         self.closing_lines = closing_lines
         self.quiet, self.stream = quiet, stream if stream is not None else sys.stderr
         self.tty = self.stream.isatty() if tty is None else tty
         self.plain_every, self.clock = plain_every, clock
         self.index = 0
-        self.steps_before = 0  # steps of the runs already finished
         self.start = clock()
+        self._started: float | None = None  # when the current run's item began
+        self._spent: dict[str, list[float]] = {}  # kind -> [wall s, steps] of finished runs
 
     def say(self, text: str) -> None:
         """One whole line (unless quiet)."""
@@ -61,9 +67,32 @@ class Tracker:
             self.stream.flush()
 
     def item(self, label: str, steps: int, dt: float) -> Progress:
-        """Start the next run, ``steps`` steps of ``dt`` seconds, named ``label``."""
+        """Start the next run of the plan, ``steps`` steps of ``dt`` seconds, named
+        ``label``; the run before it is measured up to now."""
+        now = self.clock()
+        if self._started is not None and self.index <= self.items:
+            last_steps, kind = self.plan[self.index - 1]
+            spent = self._spent.setdefault(kind, [0.0, 0])
+            spent[0] += now - self._started
+            spent[1] += last_steps
+        self._started = now
         self.index += 1
         return Progress(self, f"[{self.index}/{self.items}] {label}", steps, dt)
+
+    def remaining(self, current_rate: float | None) -> tuple[float, list[str]]:
+        """The runs after the current one: their time at the measured rates (s), and the
+        kinds of those not measured, once per run. ``current_rate``: the current run's
+        wall time per step so far (s), which stands for its kind until one has ended."""
+        rates = {kind: wall / steps for kind, (wall, steps) in self._spent.items()}
+        if current_rate is not None and 0 < self.index <= self.items:
+            rates.setdefault(self.plan[self.index - 1][1], current_rate)
+        seconds, unmeasured = 0.0, []
+        for steps, kind in self.plan[self.index:]:
+            if kind in rates:
+                seconds += steps * rates[kind]
+            else:
+                unmeasured.append(kind)
+        return seconds, unmeasured
 
 
 class Progress:
@@ -92,12 +121,17 @@ class Progress:
         text = (f"{self.label}: {100.0 * k / self.steps:3.0f} % ({sim:.{digits}f} of "
                 f"{total:.{digits}f} s)")
         if k > 0:
-            text += (f", {_factor(sim / elapsed)} real time, "
-                     f"ETA {format_seconds(elapsed * (self.steps - k) / k)}")
-            done_all = tr.steps_before + k
-            if tr.items > 1 and done_all < tr.total_steps:
-                rate = done_all / max(now - tr.start, 1e-9)
-                text += f" (all: {format_seconds((tr.total_steps - done_all) / rate)})"
+            own = elapsed * (self.steps - k) / k
+            text += f", {_factor(sim / elapsed)} real time, ETA {format_seconds(own)}"
+            if tr.index < tr.items:
+                # Its start-up counts: the runs after it have one too.
+                later, unmeasured = tr.remaining((now - self.created) / k)
+                text += f" (all: {format_seconds(own + later)}"
+                if unmeasured:
+                    kinds = " / ".join(dict.fromkeys(unmeasured))
+                    text += f" + {len(unmeasured)} {kinds} run{'s' * (len(unmeasured) > 1)}"
+                    text += " not yet timed"
+                text += ")"
         return text
 
     def __call__(self, k: int) -> None:
@@ -121,7 +155,6 @@ class Progress:
         """End the run: one closing line with its wall time and real-time factor."""
         tr = self.tracker
         k = self.done if steps_done is None else steps_done
-        tr.steps_before += self.steps
         if tr.quiet:
             return
         now = tr.clock()

@@ -505,8 +505,8 @@ _ACCESSORS = {
 def fast_access(cls: type) -> type:
     """Class decorator: give a slave the get/set entry points and the FMU state above.
 
-    A decorator rather than a base class, because pythonfmu's binary finds the slave
-    class by the literal pattern ``class Name(Fmi2Slave):``.
+    A decorator rather than a base class: the slaves stay direct ``Fmi2Slave``
+    subclasses, which is what pythonfmu's builder and binary look for.
     """
     for name, fn in _ACCESSORS.items():
         setattr(cls, name, fn)

@@ -268,8 +268,8 @@ class RovModel:
 
     __slots__ = (
         "E_el", "F_c", "F_h", "F_p", "I_a", "P_el", "P_shaft", "T_max", "_F_b0", "_F_b1",
-        "_F_step", "_c_h", "_damp0", "_damp1", "_drive", "_dt", "_dyn", "_eta", "_m0", "_m1",
-        "_operating_point", "_t_cur", "_t_pay", "_tab0", "_tab1", "_tension0", "_tension1",
+        "_F_step", "_c_h", "_damp0", "_damp1", "_drive", "_dt", "_dyn", "_eta", "_evaluated_at",
+        "_m0", "_m1", "_operating_point", "_t_cur", "_t_pay", "_tab0", "_tab1", "_tension0", "_tension1",
         "_thrust", "a", "ballast", "n_p", "overload", "params", "t", "u", "u_v", "v", "y",
     )
 
@@ -334,7 +334,10 @@ class RovModel:
         clamped = u > 1.0 or u < -1.0
         self.u = min(max(u, -1.0), 1.0)
         self.u_v = self._drive(self.u)
-        self.evaluate()
+        if (self.t, self.y, self.v) == self._evaluated_at:
+            self._input_outputs()  # the state has not moved: the tether's force stands
+        else:  # the state was set by hand
+            self.evaluate()
         return clamped
 
     def _accel_dynamic(self, y: float, v: float, t: float) -> float:
@@ -357,8 +360,7 @@ class RovModel:
         """Outputs ``a, F_p, F_h, F_c, T_max`` and the operating point at the current state
         and input."""
         t, y, v = self.t, self.y, self.v
-        F, self.n_p, self.I_a, self.P_el, self.P_shaft = self._operating_point(self.u_v, v)
-        self.F_p = self._eta * F
+        self._evaluated_at = (t, y, v)
         self.F_h = -self._c_h * abs(v) * v
         if self._dyn is not None:
             self.F_c, self.T_max = self._dyn.F_c, self._dyn.T_max
@@ -368,10 +370,17 @@ class RovModel:
             if self._damp0 is not None:
                 self.F_c += (self._damp1 if after else self._damp0)(-y, v)
             self.T_max = (self._tension1 if after else self._tension0)(-y)
-        m, F_b = (self._m1, self._F_b1) if t >= self._t_pay else (self._m0, self._F_b0)
-        self.a = (self.F_p + self.F_h + self.F_c + F_b) / m
+        self._input_outputs()
         if self.T_max > self.params.F_break and self.divergence() is None:
             self.overload = True  # a real overload, not the tension of a diverged state
+
+    def _input_outputs(self) -> None:
+        """The outputs the input moves: ``F_p``, the operating point and ``a`` (``F_h`` and
+        ``F_c`` as :meth:`evaluate` left them)."""
+        F, self.n_p, self.I_a, self.P_el, self.P_shaft = self._operating_point(self.u_v, self.v)
+        self.F_p = self._eta * F
+        m, F_b = (self._m1, self._F_b1) if self.t >= self._t_pay else (self._m0, self._F_b0)
+        self.a = (self.F_p + self.F_h + self.F_c + F_b) / m
 
     def overload_message(self) -> str:
         """What broke, where and when: the tension against ``F_break``."""

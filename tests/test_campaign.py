@@ -147,8 +147,8 @@ def test_a_bad_spec_file_is_refused_naming_it(fmu_dir, tmp_path):
 def test_an_unreachable_scheduler_is_exit_2_after_the_connect_timeout(fmu_dir, tmp_path):
     def timed(address: str, out: str) -> tuple[subprocess.CompletedProcess, float]:
         t0 = time.monotonic()
-        res = _cli(*SMALL, "--scheduler", address, "--fmu-dir", str(fmu_dir),
-                   "--out", str(tmp_path / out), timeout=6)
+        res = _cli(*SMALL, "--scheduler", address, "--connect-timeout", "3",
+                   "--fmu-dir", str(fmu_dir), "--out", str(tmp_path / out), timeout=6)
         return res, time.monotonic() - t0
 
     # An address of an unknown scheme fails at the same point without waiting: its wall
@@ -157,18 +157,26 @@ def test_an_unreachable_scheduler_is_exit_2_after_the_connect_timeout(fmu_dir, t
     fast, startup_s = timed("bogus://x", "a")
     assert fast.returncode == 2 and "only tcp:// is supported" in fast.stderr, fast.stderr
     out, wall_s = timed("tcp://127.0.0.1:9", "b")  # nothing listens on port 9
-    assert out.returncode == 2 and "no Dask scheduler answered within 20 s" in out.stderr, \
+    assert out.returncode == 2 and "no Dask scheduler answered within 3 s" in out.stderr, \
         out.stderr
-    # 20 s of retries (measured 20.0 s beyond the start-up, quiet), plus up to half a
-    # start-up more: two start-ups on one loaded machine differ that much (a guard).
-    assert wall_s - startup_s < 20.0 + 0.5 * startup_s + 2.0
+    # 3 s of retries, plus up to half a start-up more: two start-ups on one loaded machine
+    # differ that much (a guard); never less than the 3 s given.
+    assert wall_s >= 3.0
+    assert wall_s - startup_s < 3.0 + 0.5 * startup_s + 2.0
     # Checked before anything is written: no output folder, no results file, no lock.
     assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
 
 
+def test_the_connect_timeout_is_checked_like_every_number(tmp_path):
+    res = _cli(*SMALL, "--scheduler", "tcp://127.0.0.1:9", "--connect-timeout", "0",
+               "--out", str(tmp_path / "c"), timeout=6)
+    assert res.returncode == 2 and "--connect-timeout" in res.stderr and "> 0" in res.stderr
+    assert "Traceback" not in res.stderr and not (tmp_path / "c").exists()
+
+
 # -- real campaigns --------------------------------------------------------------------------
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope="session")  # once a worker: its tests may not run together
 def small_campaign(fmu_dir, tmp_path_factory):
     """The small campaign run once, uninterrupted, on a local cluster of 2 workers, with
     a temp folder of its own beside ``out`` (``tmp``)."""
@@ -283,7 +291,9 @@ def test_a_killed_campaign_resumes_to_the_uninterrupted_results(small_campaign, 
     proc.send_signal(signum)
     proc.communicate(timeout=hang_guard(3))
     assert proc.returncode == (128 + signum if signum != signal.SIGKILL else -signum)
-    time.sleep(2.0)
+    gone = time.monotonic() + hang_guard(2.0)  # the workers' own death watch
+    while any(_alive(w) for w in workers) and time.monotonic() < gone:
+        time.sleep(0.05)
     assert not [w for w in workers if _alive(w)], "a worker outlived the campaign"
     partial = _rows(db)
     assert 2 <= len(partial) < 12  # the 2 waited for, and not all 12: stopped part-way

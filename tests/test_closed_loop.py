@@ -14,7 +14,7 @@ from cosim.plainloop import run_plain
 from task.signals import Task
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope="session")  # once a worker: its tests may not run together
 def paper_runs(regulator_fmu, plant_fmu):
     """The paper's two experiments as the main job runs them: the default plant, the
     gains of criteria (13), (14) for it (k = 37.1 1/m, h = 23.2 1/s); through the FMUs

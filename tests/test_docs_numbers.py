@@ -42,24 +42,34 @@ def _ends(m) -> str:
     return " / ".join(f"{1000 * x:.1f}" for x in m.segment_end_errors_m)
 
 
-@pytest.mark.parametrize("scenario", ["step", "harmonic", "step-held", "harmonic-held"])
-def test_the_results_page_main_table_is_what_the_runs_give(scenario):
-    """docs/results.md's table of the main job, both gains, through the plain models
-    (which equal the FMUs to 1e-12, tests/test_closed_loop.py), as printed there."""
+#: The scenarios of docs/results.md's main table, run with both gains.
+MAIN_TABLE = ("step", "harmonic", "step-held", "harmonic-held")
+
+
+def _check_main_table_row(scenario: str, gains: str, m) -> None:
+    """docs/results.md's row of the main table for ``scenario`` and ``gains``, as
+    printed there, against the metrics ``m`` of a fresh run."""
+    text = (ROOT / "docs" / "results.md").read_text()
+    label = "step-held (paper's configuration)" if (scenario, gains) == (
+        "step-held", "criterion") else scenario
+    row = re.search(rf"^\| {re.escape(label)} \| {gains} \| (.+) \|$", text, re.M)
+    assert row is not None, (scenario, gains)
+    cells = [c.strip() for c in row.group(1).split("|")]
+    assert cells == [f"{m.overshoot_m:.3f}", f"{m.rms_error_m:.3f}",
+                     f"{m.max_abs_error_m:.3f}", _ends(m),
+                     f"{100 * m.saturation_fraction:.1f} %"], (scenario, gains)
+
+
+@pytest.mark.parametrize("scenario", MAIN_TABLE)
+def test_the_results_page_main_table_with_the_papers_gains_is_what_the_runs_give(scenario):
+    """docs/results.md's table of the main job with the paper's gains, through the plain
+    models (which equal the FMUs to 1e-12, tests/test_closed_loop.py); the criterion's
+    rows are the comparison's LFM runs, checked below."""
     from cosim.metrics import compute_metrics
     from cosim.plainloop import run_plain
 
-    text = (ROOT / "docs" / "results.md").read_text()
-    for gains in ("criterion", "paper"):
-        m = compute_metrics(run_plain(SCENARIOS[scenario].run("lfm", gains=gains).config))
-        label = "step-held (paper's configuration)" if (scenario, gains) == (
-            "step-held", "criterion") else scenario
-        row = re.search(rf"^\| {re.escape(label)} \| {gains} \| (.+) \|$", text, re.M)
-        assert row is not None, (scenario, gains)
-        cells = [c.strip() for c in row.group(1).split("|")]
-        assert cells == [f"{m.overshoot_m:.3f}", f"{m.rms_error_m:.3f}",
-                         f"{m.max_abs_error_m:.3f}", _ends(m),
-                         f"{100 * m.saturation_fraction:.1f} %"], (scenario, gains)
+    m = compute_metrics(run_plain(SCENARIOS[scenario].run("lfm", gains="paper").config))
+    _check_main_table_row(scenario, "paper", m)
 
 
 def _marked(text: str) -> str:
@@ -74,7 +84,8 @@ def test_the_compare_tables_are_what_a_fresh_comparison_gives(scenario):
     (tests/test_closed_loop.py, tests/test_baselines_fmu.py), made into rows and Markdown
     by ``cosim.study.compare``'s own functions: the rows must be those committed in
     docs/results.md, in its order, and docs/overshoot.md's table (the same runs, fewer
-    columns) must agree with them. (``python -m cosim compare`` itself is exercised by
+    columns) must agree with them, and so must the main table's criterion row of the
+    four scenarios it holds. (``python -m cosim compare`` itself is exercised by
     tests/test_compare.py.)"""
     from cosim.metrics import compute_metrics
     from cosim.plainloop import run_plain
@@ -85,6 +96,8 @@ def test_the_compare_tables_are_what_a_fresh_comparison_gives(scenario):
     for r_name in REGULATORS:
         result = run_plain(SCENARIOS[scenario].run(r_name).config, r_name)
         m = compute_metrics(result)
+        if r_name == "lfm" and scenario in MAIN_TABLE:  # the main table's criterion row
+            _check_main_table_row(scenario, "criterion", m)
         rows.append(ComparisonRow(scenario, r_name, str(result.info.status), m.overshoot_m,
                                   m.settling_time_s, m.rms_error_m, m.max_abs_error_m,
                                   *effort(result), m.saturation_fraction))

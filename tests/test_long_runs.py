@@ -21,20 +21,29 @@ def _rss_mb() -> float:
     raise RuntimeError("no VmRSS")
 
 
-def test_200_runs_in_one_process_without_memory_growth(regulator_fmu, plant_fmu):
+def test_150_runs_in_one_process_without_memory_growth(regulator_fmu, plant_fmu):
+    """A worker of a campaign runs thousands of FMU instances in one process: each run
+    must leave nothing behind, in Python's import state or in memory."""
     cfg = RunConfig(task=Task.paper("step"), duration=1.0)
     first = None
-    for i in range(200):
+    for i in range(150):
         res = run_cosimulation(regulator_fmu, plant_fmu, cfg, progress=False)
         assert res.completed
         if first is None:
             first = res.data.copy()
         else:
             assert np.array_equal(res.data, first)  # every run the same
-        if i == 9:
-            base = _rss_mb()  # after warm-up: imports, tether table, allocator pools
-    # Keeping one run's 1001 x 13 rows (104 kB) per run would add 20 MB over 190 runs.
-    assert _rss_mb() - base < 20.0
+        if i == 49:
+            # After warm-up: imports, tether table, allocator pools.
+            base, path, finders = _rss_mb(), list(sys.path), len(sys.path_importer_cache)
+    # pythonfmu's binary puts each instance's resources folder on sys.path (and the
+    # import system caches a finder for it): the master takes them off with the folder.
+    assert sys.path == path and len(sys.path_importer_cache) == finders
+    # Measured 0.8 MB over these 100 runs (2026-12-22), pythonfmu's binary keeping a few
+    # hundred bytes an instance; a slave class made anew at every instance (what its
+    # binary does to a class defined in the slave module) added 43 kB a run, 4.3 MB here,
+    # and keeping a run's 1001 x 13 rows 10 MB.
+    assert _rss_mb() - base < 2.5
 
 
 def _peak_run(out, duration, regulator_fmu, plant_fmu):
@@ -54,21 +63,22 @@ def _peak_run(out, duration, regulator_fmu, plant_fmu):
 
 
 def test_a_run_ten_times_longer_takes_no_more_memory(tmp_path, regulator_fmu, plant_fmu):
-    """60 s against 600 s of simulated time (600,000 steps), one sample a second kept: the
+    """30 s against 300 s of simulated time (300,000 steps), one sample a second kept: the
     same peak, so memory does not grow with the run's length (an hour, a day)."""
-    short_mb = _peak_run(tmp_path / "short", 60, regulator_fmu, plant_fmu)
-    long_mb = _peak_run(tmp_path / "long", 600, regulator_fmu, plant_fmu)
-    # Kept per step, a row of 13 doubles would add 56 MB over the 540,000 more steps, and
-    # one double per step 4.3 MB; measured: the same peak to 0.1 MB (2026-12-17).
-    assert long_mb - short_mb < 2.0, (short_mb, long_mb)
+    short_mb = _peak_run(tmp_path / "short", 30, regulator_fmu, plant_fmu)
+    long_mb = _peak_run(tmp_path / "long", 300, regulator_fmu, plant_fmu)
+    # Kept per step, a row of 13 doubles would add 28 MB over the 270,000 more steps, and
+    # one double per step 2.2 MB; measured: the same peak to 0.1 MB (2026-12-17).
+    assert long_mb - short_mb < 1.0, (short_mb, long_mb)
     rows = np.loadtxt(tmp_path / "long" / "Regulator" / "harmonic.csv", delimiter=",",
                       skiprows=1)
-    assert len(rows) == 601
-    assert np.array_equal(rows[:, 0], np.arange(601) * 1.0)  # no drift of the time grid
+    assert len(rows) == 301
+    assert np.array_equal(rows[:, 0], np.arange(301) * 1.0)  # no drift of the time grid
     report = json.loads((tmp_path / "long" / "Regulator" / "harmonic.json").read_text())
-    assert report["steps"] == 600_000 and report["run"]["status"] == "completed"
-    # Still tracking at the end: the error stays at its periodic level, which in the
-    # 100 s run is 0.423409 m after t = 30 s (the same from t = 50 or 80 s on);
-    # sampled once a second the last 100 s can show no more, unless it drifts.
-    late = rows[:, 0] > 500
-    assert np.max(np.abs(rows[late, 1] - rows[late, 2])) < 0.42341
+    assert report["steps"] == 300_000 and report["run"]["status"] == "completed"
+    # Still tracking at the end, periodically: the error one period (50 s) apart is the
+    # same, once the start's transient has gone (measured on the plain models with these
+    # gains: 3.6e-6 m from t = 100 s, 1.8e-13 m from t = 200 s); a drift would show.
+    e = rows[:, 1] - rows[:, 2]
+    late = rows[:, 0] > 200
+    assert np.max(np.abs(e[late] - e[np.flatnonzero(late) - 50])) < 1e-9

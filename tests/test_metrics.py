@@ -15,7 +15,7 @@ KEYS = ("overshoot_m", "settling_time_s", "rms_error_m", "max_abs_error_m",
         "saturation_fraction", "segment_end_errors_m")
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope="session")  # once a worker: its tests may not run together
 def runs(regulator_fmu, plant_fmu):
     return {name: run_cosimulation(regulator_fmu, plant_fmu, SCENARIOS[name].config(),
                                    progress=False) for name in ("step", "harmonic", "noise")}

@@ -20,7 +20,7 @@ class Clock:
 
 def test_a_terminal_gets_the_line_redrawn_with_rate_and_eta():
     clock, out = Clock(), io.StringIO()
-    tr = Tracker(2, 2000, stream=out, tty=True, clock=clock)
+    tr = Tracker([(1000, "a"), (1200, "a")], stream=out, tty=True, clock=clock)
     p = tr.item("step", 1000, 0.001)
     clock.t += 5.0  # start-up: not counted in the rate
     p(0)
@@ -28,18 +28,42 @@ def test_a_terminal_gets_the_line_redrawn_with_rate_and_eta():
     p(250)  # 0.25 s simulated in 0.5 s of stepping: 0.5x, 750 steps left at 500 steps/s
     text = out.getvalue()
     assert text.count("\r\x1b[K") == 2 and "\n" not in text
-    # The command: 1750 steps left at 250 steps in 5.5 s (start-up included): 38.5 s.
+    # The command: this run's 1.5 s, and the next run of its kind at this one's 5.5 s per
+    # 250 steps, start-up included: 1200 x 0.022 = 26.4 s.
     assert text.endswith("[1/2] step:  25 % (0.2 of 1.0 s), 0.5x real time, ETA 1.5 s "
-                         "(all: 38 s)")
+                         "(all: 28 s)")
     clock.t += 1.5
     p.finish(1000)
     assert out.getvalue().endswith("\r\x1b[K[1/2] step: 1 s simulated in 2.0 s (0.5x real "
                                    "time; 7.0 s with start-up)\n")
 
 
+def test_the_commands_eta_counts_each_kind_at_its_measured_rate_and_names_the_rest():
+    clock, out = Clock(), io.StringIO()
+    tr = Tracker([(1000, "quasi-static"), (1000, "dynamic"), (1000, "quasi-static"),
+                  (2000, "dynamic")], stream=out, tty=True, clock=clock)
+    first = tr.item("a", 1000, 0.001)
+    clock.t += 1.0  # start-up
+    first(0)
+    clock.t += 1.0
+    first(500)  # its kind at 2 s per 500 steps: the third run 4 s; the dynamic ones unknown
+    assert out.getvalue().endswith(
+        "ETA 1.0 s (all: 5.0 s + 2 dynamic runs not yet timed)")
+    clock.t += 1.0
+    first(1000)
+    first.finish()
+    clock.t += 2.0  # what the command does after the run (its figure) counts to it: 5 s
+    second = tr.item("b", 1000, 0.001)
+    clock.t += 1.0
+    second(0)
+    clock.t += 2.0
+    second(500)  # 2 s for itself, the third run at 5 ms a step, the fourth at 6 ms a step
+    assert out.getvalue().endswith("ETA 2.0 s (all: 19 s)")
+
+
 def test_a_pipe_gets_whole_lines_at_most_every_interval():
     clock, out = Clock(), io.StringIO()
-    tr = Tracker(1, 100_000, stream=out, tty=False, plain_every=10.0, clock=clock)
+    tr = Tracker([(100_000, "")], stream=out, tty=False, plain_every=10.0, clock=clock)
     p = tr.item("run", 100_000, 0.001)
     p(0)
     for k in range(1, 11):  # one call a second for 10 s
@@ -52,7 +76,7 @@ def test_a_pipe_gets_whole_lines_at_most_every_interval():
 
 def test_quiet_writes_nothing():
     out = io.StringIO()
-    tr = Tracker(1, 10, stream=out, tty=True, quiet=True)
+    tr = Tracker([(10, "")], stream=out, tty=True, quiet=True)
     p = tr.item("run", 10, 0.1)
     tr.say("hello")
     p(0)

@@ -67,12 +67,12 @@ def k_grid(n: int = K_POINTS) -> list[float]:
 
 def specs(quick: bool = False) -> tuple[CampaignSpec, CampaignSpec]:
     """The two campaigns: over the criterion's range, and the paper's gains. ``quick``:
-    a small version (3 gains, one zeta, no noise and 2 cm, the quasi-static and damped
-    tethers, 20 s runs) for a test."""
+    a small version (3 gains, one zeta, no noise and 2 cm, the quasi-static tether, 20 s
+    runs) for a test."""
     ks = k_grid(3 if quick else K_POINTS)
     zetas = ZETAS[:1] if quick else ZETAS
     noises = (0.0, 0.02) if quick else NOISES
-    tethers = (0, 2) if quick else tuple(TETHERS)
+    tethers = (0,) if quick else tuple(TETHERS)
     duration = 20.0 if quick else 100.0
     common = [Distribution("run.noise_std", "choice" if len(noises) > 1 else "fixed",
                            tuple(noises)),

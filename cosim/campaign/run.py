@@ -163,7 +163,7 @@ def _spec_record(p: PreparedCampaign) -> dict:
 
 
 def run_campaign(prepared: PreparedCampaign, out: Path, *, workers: int | None = None,
-                 scheduler: str | None = None,
+                 scheduler: str | None = None, connect_timeout_s: float = 20.0,
                  on_start: Callable[[int, int], None] = lambda todo, skipped: None,
                  on_row: Callable[[dict], None] = lambda row: None,
                  on_phase: Callable[[str], None] = lambda text: None) -> CampaignOutcome:
@@ -173,7 +173,8 @@ def run_campaign(prepared: PreparedCampaign, out: Path, *, workers: int | None =
     signal ends it after the rows that arrived (those in flight are lost).
     ``on_start(todo, skipped)`` is called once the results file is open, ``on_row(row)``
     for each run as it finishes, ``on_phase(text)`` when a slow step without runs begins
-    (connecting, starting the workers, writing the report).
+    (connecting, starting the workers, writing the report). ``connect_timeout_s`` (s)
+    bounds the wait for ``scheduler``.
     """
     spec = prepared.spec
     tasks = make_tasks(spec, samples(spec), prepared.guids)
@@ -182,7 +183,7 @@ def run_campaign(prepared: PreparedCampaign, out: Path, *, workers: int | None =
         client = None
         if scheduler is not None:
             on_phase(f"connecting to the Dask scheduler at {scheduler}")
-            client = stack.enter_context(connect(scheduler))
+            client = stack.enter_context(connect(scheduler, connect_timeout_s))
         folder = stack.enter_context(OutputFolder(out))
         store = stack.enter_context(ResultStore(folder.path / DB_NAME, prepared.campaign_id,
                                                 _spec_record(prepared), spec.columns))

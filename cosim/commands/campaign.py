@@ -12,6 +12,7 @@ from cosim.commands.common import (
     Formatter,
     RunError,
     built_fmus,
+    connect_timeout_option,
     controller_names,
     count,
     fmu_dir_option,
@@ -77,6 +78,7 @@ def add_parser(sub) -> None:
     where.add_argument("--scheduler", metavar="ADDRESS",
                        help="a running Dask scheduler, e.g. tcp://10.0.0.5:8786 (default: a "
                             "local cluster)")
+    connect_timeout_option(p)
     out_option(p, None, "output folder (default: results/campaigns/CAMPAIGN_ID)")
     p.add_argument("--report", action="store_true",
                    help="only write the report from the results file in --out; run nothing")
@@ -145,7 +147,8 @@ def main(args: argparse.Namespace) -> int:
                     counter.finish()
                 counter.say(f"campaign: {text}")
             outcome = run_campaign(prepared, out, workers=args.workers,
-                                   scheduler=args.scheduler, on_start=start,
+                                   scheduler=args.scheduler,
+                                   connect_timeout_s=args.connect_timeout, on_start=start,
                                    on_row=lambda row: counter(row["status"] != "completed"),
                                    on_phase=phase)
             wall = time.monotonic() - started

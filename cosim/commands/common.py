@@ -87,6 +87,12 @@ def positive(text: str) -> float:
     return value
 
 
+def connect_timeout_option(p: argparse.ArgumentParser) -> None:
+    """``--connect-timeout S``: how long ``--scheduler`` may take to answer (s)."""
+    p.add_argument("--connect-timeout", type=positive, default=20.0, metavar="S",
+                   help="how long to wait for --scheduler to answer (s; default: 20)")
+
+
 def nonnegative(text: str) -> float:
     """An argparse type: a finite number >= 0."""
     value = finite(text)

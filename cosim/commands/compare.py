@@ -54,7 +54,13 @@ def main(args: argparse.Namespace) -> int:
     """Run the grid into one held folder, print its table, optionally into the docs."""
     from cosim.errors import ConfigError, FmuError
     from cosim.progress import Tracker
-    from cosim.study.compare import check_comparison, check_docs, run_comparison, update_docs
+    from cosim.study.compare import (
+        check_comparison,
+        check_docs,
+        comparison_plan,
+        run_comparison,
+        update_docs,
+    )
 
     scenarios = args.scenario or list(scenario_names())
     regulators = args.controller or list(controller_names())
@@ -82,9 +88,10 @@ def main(args: argparse.Namespace) -> int:
                          preset=args.plant_preset)
     except (RovError, FmuError) as exc:  # a preset, the criterion, a run's check
         raise CliError(str(exc)) from None
-    n_runs = len(scenarios) * len(regulators)
-    tracker = Tracker(n_runs, n_runs * round(args.duration / args.dt), quiet=args.quiet,
-                      closing_lines=False)
+    tracker = Tracker(comparison_plan(args.fmu_dir, scenarios=scenarios, regulators=regulators,
+                                      duration=args.duration, dt=args.dt, gains=args.gains,
+                                      preset=args.plant_preset),
+                      quiet=args.quiet, closing_lines=False)
     try:
         with held(out) as folder:
             rows = run_comparison(args.fmu_dir, folder, scenarios=scenarios,

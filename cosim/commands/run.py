@@ -172,7 +172,7 @@ def _run_scenarios(args, folder, name, reg_path, plant_path, runs, rows) -> None
     from cosim.progress import Tracker
     from cosim.results import json_safe
 
-    tracker = Tracker(len(runs), sum(r.config.steps for r in runs.values()), quiet=args.quiet)
+    tracker = Tracker([(r.config.steps, r.kind) for r in runs.values()], quiet=args.quiet)
     batch = {"id": f"{time.strftime('%Y%m%dT%H%M%S')}-{os.getpid()}",
              "started": time.strftime("%Y-%m-%dT%H:%M:%S"), "command": sys.argv[1:],
              "scenarios": list(runs)}

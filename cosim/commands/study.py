@@ -11,6 +11,7 @@ from cosim.commands.common import (
     Parser,
     RunError,
     built_fmus,
+    connect_timeout_option,
     count,
     fmu_dir_option,
     held,
@@ -40,11 +41,12 @@ def add_parser(sub) -> None:
                                        "figures into OUT.")
     q.add_argument("--out", default="results/precision", help="output folder")
     q.add_argument("--quick", action="store_true",
-                   help="a small version (3 gains, 2 noises, 2 tethers, 20 s runs)")
+                   help="a small version (3 gains, 2 noises, the quasi-static tether, 20 s runs)")
     where = q.add_mutually_exclusive_group()
     where.add_argument("--workers", type=count, help="worker processes of the local cluster "
                        "(default: one per core)")
     where.add_argument("--scheduler", metavar="ADDRESS", help="a running Dask scheduler")
+    connect_timeout_option(q)
     fmu_dir_option(q)
     quiet_option(q)
     q.set_defaults(func=main)
@@ -76,7 +78,7 @@ def main(args: argparse.Namespace) -> int:
                                 f"{skipped} already done, {todo} to run")
                     counter.begin(todo)
                 run_campaign(prep, out / name, workers=args.workers, scheduler=args.scheduler,
-                             on_start=start,
+                             connect_timeout_s=args.connect_timeout, on_start=start,
                              on_row=lambda row, c=counter: c(row["status"] != "completed"))
                 counter.finish()
                 if stopping.received() is not None:

@@ -447,11 +447,55 @@ def _isolate(entries: dict[str, bytes], src: FmuSource, prefix: str) -> dict[str
         out[name] = data
     code = out.pop(f"resources/{script}.py").decode()
     module = f"{script}_{prefix.removeprefix('rovfmu_')}"
-    out[f"resources/{module}.py"] = _prefix_imports(code, bundled, prefix, script).encode()
+    inner = f"resources/{prefix}/{script}.py"
+    if inner in out:
+        raise BuildError(f"{src.name}: {inner} is bundled twice")
+    out[inner] = _prefix_imports(code, bundled, prefix, script).encode()
+    out[f"resources/{module}.py"] = _slave_module(src, prefix, script, _slave_class(code, script))
     out["resources/slavemodule.txt"] = module.encode()
     out[f"resources/{prefix}/__init__.py"] = (
         f'"""{src.name}.fmu\'s own modules, under a name no other build shares."""\n').encode()
     return out
+
+
+def _slave_class(code: str, where: str) -> str:
+    """The name of the one top-level class of a slave script derived from Fmi2Slave."""
+    found = [node.name for node in ast.parse(code).body if isinstance(node, ast.ClassDef)
+             and any(getattr(b, "id", getattr(b, "attr", "")) == "Fmi2Slave" for b in node.bases)]
+    if len(found) != 1:
+        raise BuildError(f"{where}: needs exactly one class derived from Fmi2Slave, found "
+                         f"{found or 'none'}")
+    return found[0]
+
+
+#: The module pythonfmu's binary loads (see :func:`_slave_module`).
+_SLAVE_MODULE = '''"""{fmu}.fmu's slave class, defined in {prefix}.{script}.
+
+pythonfmu's binary runs this code again for each instance and keeps what it finds here,
+so only names of objects that exist already are bound (cosim/fmi/build.py, _slave_module).
+"""
+
+from {prefix} import {script} as _impl
+
+{cls} = _impl.{cls}
+globals().update((k, v) for k, v in vars(_impl).items() if k.startswith("_rovfmu_"))
+_HELD = globals().setdefault("_HELD", [])
+_HELD.append(globals())
+'''
+
+
+def _slave_module(src: FmuSource, prefix: str, script: str, cls: str) -> bytes:
+    """The module pythonfmu's binary loads: the slave class imported from where it is
+    defined (``prefix.script``), nothing defined here.
+
+    pythonfmu 0.7's binary runs the slave module's code again for every instance, into
+    the module's globals, and keeps a reference to each class it finds there (a list it
+    never releases): a class defined in this file would be made anew, and kept, at every
+    instantiation (43 kB a run, measured). It also releases, each time, one reference to
+    the module's globals that it does not own: the functions each run defined used to
+    make up for it; ``_HELD`` does now, one entry an instance.
+    """
+    return _SLAVE_MODULE.format(fmu=src.name, prefix=prefix, script=script, cls=cls).encode()
 
 
 def _check_isolated(entries: dict[str, bytes], src: FmuSource, prefix: str) -> None:

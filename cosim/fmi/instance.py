@@ -11,6 +11,7 @@ import logging
 import math
 import os
 import shutil
+import sys
 import tempfile
 import zipfile
 from dataclasses import dataclass
@@ -244,6 +245,21 @@ def remove_stale_folders(tmp: Path | None = None) -> list[Path]:
     return removed
 
 
+def _forget_folder(folder: Path) -> None:
+    """Drop what the FMU's Python left in this process for its removed extraction
+    ``folder``: pythonfmu's binary puts the resources folder on ``sys.path`` at every
+    instantiation and never takes it off, and the import system caches a finder for it;
+    kept, both grow by a run's entries at every run (and every import scans the path)."""
+    root = str(folder)
+
+    def inside(entry: object) -> bool:
+        return isinstance(entry, str) and (entry == root or entry.startswith(root + os.sep))
+
+    sys.path[:] = [entry for entry in sys.path if not inside(entry)]
+    for entry in [e for e in sys.path_importer_cache if inside(e)]:
+        sys.path_importer_cache.pop(entry, None)
+
+
 def check_ports(variables: dict, ports: list[Port], where: str) -> list[str]:
     """Raise :class:`InterfaceError` (naming ``where``) unless every required port is in
     ``variables`` (name -> model variable) as declared; returns the optional ones present."""
@@ -409,6 +425,7 @@ class FmuInstance:
                     slave.freeInstance()
         finally:
             shutil.rmtree(self._dir, ignore_errors=True)
+            _forget_folder(self._dir)
 
     def __enter__(self) -> FmuInstance:
         return self

@@ -360,7 +360,7 @@ def _every_parameter(md: ModelDescription, role: str,
 
 def _reporter(progress: Progress | bool, config: RunConfig) -> Progress | None:
     if progress is True:
-        return Tracker(1, config.steps).item("run", config.steps, config.dt)
+        return Tracker([(config.steps, "")]).item("run", config.steps, config.dt)
     return progress or None
 
 

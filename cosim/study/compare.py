@@ -68,6 +68,15 @@ def _runs(fmu_dir: Path, scenarios: list[str], regulators: list[str], duration: 
                    fmu_dir / "RovPlant.fmu", planned)
 
 
+def comparison_plan(fmu_dir: Path, *, scenarios: list[str], regulators: list[str],
+                    duration: float = 100.0, dt: float = 0.001, gains: str = "criterion",
+                    preset: str | None = None) -> list[tuple[int, str]]:
+    """Each run's steps and kind, in the order :func:`run_comparison` runs them (for a
+    :class:`~cosim.progress.Tracker`)."""
+    return [(planned.config.steps, planned.kind) for *_, planned in
+            _runs(fmu_dir, scenarios, regulators, duration, dt, gains, preset)]
+
+
 def check_comparison(fmu_dir: Path, *, scenarios: list[str], regulators: list[str],
                      duration: float = 100.0, dt: float = 0.001, gains: str = "criterion",
                      preset: str | None = None) -> None:

@@ -122,6 +122,17 @@ class ScenarioRun:
     preset: str
     gains: Gains | None
 
+    @property
+    def kind(self) -> str:
+        """What sets the run's cost per step, for a command's ETA: its tether."""
+        model = self.config.plant_parameters.get("tether_model", 0)
+        try:
+            model = int(float(model))
+        except (TypeError, ValueError):  # refused later, by the FMU, with its range
+            pass
+        return {0: "quasi-static", 1: "dynamic-tether", 2: "damped-tether"}.get(
+            model, f"tether_model={model}")
+
     def record(self) -> dict[str, Any]:
         """What a run's JSON says of its choices: the preset and the gains."""
         return {"preset": self.preset,
