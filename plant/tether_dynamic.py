@@ -432,6 +432,10 @@ class DynamicTether:
         TetherUnstableError
             If MoorDyn fails or its force is non-finite or absurd.
         """
+        # A whole number of picoseconds: a host that takes each step as t_(k+1) - t_k
+        # (fmusim) passes 1 ms give or take a few ulps, and MoorDyn, which steps what is left
+        # of H down to zero, then takes one more step of 1e-18 s: 6.5e-6 m in a second.
+        H = round(H, 12) or H  # (a step below half a picosecond is the line's to refuse)
         self._step(depth, v, H)
         self.t += H
         return self.F_c

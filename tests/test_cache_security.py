@@ -265,3 +265,30 @@ def test_a_stopped_or_killed_build_leaves_nothing_behind(tmp_path):
     assert done.returncode == 0, done.stderr
     assert not list(tmp.iterdir())
     assert not list(out.glob(".*.part"))
+
+
+def test_pythonfmus_builder_works_inside_the_builds_own_folder(tmp_path, monkeypatch):
+    """pythonfmu's builder makes a ``pythonfmu_*`` folder of its own: it is made inside the
+    build's ``cosim_<pid>_build_*`` folder, which the next build removes when a SIGKILL
+    left it (a SIGKILL during the builder's part left ``pythonfmu_*`` in TMPDIR)."""
+    import tempfile
+
+    import pythonfmu.builder
+
+    from cosim.fmi.build import build_fmu
+
+    made: list[Path] = []
+    real = tempfile.TemporaryDirectory
+
+    def recording(*args, **kwargs):
+        folder = real(*args, **kwargs)
+        made.append(Path(folder.name))
+        return folder
+
+    monkeypatch.setattr(pythonfmu.builder.tempfile, "TemporaryDirectory", recording)
+    monkeypatch.setenv("TMPDIR", str(tmp_path))
+    monkeypatch.setattr(tempfile, "tempdir", None)  # TMPDIR is read again
+    build_fmu("Task", tmp_path / "out")
+    ours = [p for p in made if p.name.startswith("pythonfmu_")]
+    assert ours and all(p.parent.name.startswith(f"cosim_{os.getpid()}_build_") for p in ours)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]

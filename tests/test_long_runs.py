@@ -26,6 +26,7 @@ def test_150_runs_in_one_process_without_memory_growth(regulator_fmu, plant_fmu)
     must leave nothing behind, in Python's import state or in memory."""
     cfg = RunConfig(task=Task.paper("step"), duration=1.0)
     first = None
+    rss = {}
     for i in range(150):
         res = run_cosimulation(regulator_fmu, plant_fmu, cfg, progress=False)
         assert res.completed
@@ -35,15 +36,18 @@ def test_150_runs_in_one_process_without_memory_growth(regulator_fmu, plant_fmu)
             assert np.array_equal(res.data, first)  # every run the same
         if i == 49:
             # After warm-up: imports, tether table, allocator pools.
-            base, path, finders = _rss_mb(), list(sys.path), len(sys.path_importer_cache)
+            path, finders = list(sys.path), len(sys.path_importer_cache)
+        if i in (49, 99, 149):
+            rss[i] = _rss_mb()
     # pythonfmu's binary puts each instance's resources folder on sys.path (and the
     # import system caches a finder for it): the master takes them off with the folder.
     assert sys.path == path and len(sys.path_importer_cache) == finders
-    # Measured 0.8 MB over these 100 runs (2026-12-22), pythonfmu's binary keeping a few
-    # hundred bytes an instance; a slave class made anew at every instance (what its
-    # binary does to a class defined in the slave module) added 43 kB a run, 4.3 MB here,
-    # and keeping a run's 1001 x 13 rows 10 MB.
-    assert _rss_mb() - base < 2.5
+    # A leak grows both halves of the last 100 runs alike; a one-off allocation (a big
+    # dict of the process doubling) lands in one of them. Measured (2026-12-22): 0.03
+    # and 1.1 MB, pythonfmu's binary keeping a few hundred bytes an instance; with the
+    # slave class made anew at every instance (what the binary does to a class defined
+    # in the slave module) 1.5 MB in each half; keeping a run's 1001 x 13 rows, 5 MB.
+    assert min(rss[99] - rss[49], rss[149] - rss[99]) < 1.0, rss
 
 
 def _peak_run(out, duration, regulator_fmu, plant_fmu):

@@ -204,6 +204,25 @@ class _PrescribedLine:
         pass
 
 
+def test_a_step_a_few_ulps_off_gives_the_same_line(state_cache, monkeypatch):
+    """A host that takes each step as t_(k+1) - t_k (fmusim) passes 1 ms give or take a
+    few ulps (0.001000000000000001 s, 5 ulps, at t = 0.5 s); MoorDyn, stepping what is left of it down
+    to zero, took one more step of 1e-18 s each time: after 0.3 s 1.2e-6 m, 5.8e-6 m/s
+    and 7.6e-4 N. Now MoorDyn gets the same step, and what is left is the plant's own
+    RK4 on a step 1e-15 longer (measured: 0 m, 2.6e-14 m/s, 1.1e-10 N; the bounds are
+    a guard a thousand times below the old miss)."""
+    monkeypatch.setenv("ROV_LFM_CACHE_DIR", str(state_cache))
+    ends = []
+    for H in (1e-3, 0.001000000000000001):
+        assert H - 1e-3 == 5 * math.ulp(1e-3) or H == 1e-3  # what fmusim passed
+        model = RovModel(RovParameters(tether_model=1))
+        for k in range(300):
+            model.advance(k * 1e-3, H)
+        ends.append((model.y, model.v, model.F_c))
+    (y0, v0, f0), (y1, v1, f1) = ends
+    assert abs(y1 - y0) < 1e-9 and abs(v1 - v0) < 1e-9 and abs(f1 - f0) < 1e-6
+
+
 @pytest.mark.parametrize("substeps", [1, 4])
 def test_a_step_takes_the_impulse_of_the_line_force_over_the_step(substeps):
     """The documented scheme: the sub-steps of a 1 ms step take the mean of the line's

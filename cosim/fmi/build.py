@@ -492,8 +492,8 @@ def _slave_module(src: FmuSource, prefix: str, script: str, cls: str) -> bytes:
     the module's globals, and keeps a reference to each class it finds there (a list it
     never releases): a class defined in this file would be made anew, and kept, at every
     instantiation (43 kB a run, measured). It also releases, each time, one reference to
-    the module's globals that it does not own: the functions each run defined used to
-    make up for it; ``_HELD`` does now, one entry an instance.
+    the module's globals that it does not own, which the functions a run of a class
+    definition makes would hold: ``_HELD`` holds one for each instance instead.
     """
     return _SLAVE_MODULE.format(fmu=src.name, prefix=prefix, script=script, cls=cls).encode()
 
@@ -551,11 +551,17 @@ def build_fmu(name: str, dest_dir: Path) -> Path:
     # Named like the master's extraction folders: one a killed build leaves is removed.
     remove_stale_folders()
     with tempfile.TemporaryDirectory(prefix=f"{TEMP_PREFIX}{os.getpid()}_build_") as tmp:
-        raw = FmuBuilder.build_FMU(
-            src.script, dest=Path(tmp), project_files=list(src.packages),
-            needsExecutionTool="true", canHandleVariableCommunicationStepSize="true",
-            canGetAndSetFMUstate="true", canSerializeFMUstate="true",
-        )
+        # pythonfmu's builder makes a temporary folder of its own: inside this one, so
+        # that one a SIGKILL leaves goes with it.
+        saved, tempfile.tempdir = tempfile.tempdir, tmp
+        try:
+            raw = FmuBuilder.build_FMU(
+                src.script, dest=Path(tmp), project_files=list(src.packages),
+                needsExecutionTool="true", canHandleVariableCommunicationStepSize="true",
+                canGetAndSetFMUstate="true", canSerializeFMUstate="true",
+            )
+        finally:
+            tempfile.tempdir = saved
         with zipfile.ZipFile(raw) as z:
             entries = {
                 i.filename: z.read(i) for i in z.infolist()
