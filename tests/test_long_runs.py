@@ -8,45 +8,56 @@ import sys
 
 import numpy as np
 
+#: The campaign worker's loop, in a process of its own: this test's worker has run other
+#: tests (Dask clients, hundreds of FMUs, threads), whose allocator state moves RSS by a
+#: megabyte either way over 50 runs (seen: +1.4 MB in each half once, -0.9 MB another
+#: time), which is not what a campaign's worker, running runs only, does.
+_MANY_RUNS = """
+import json, sys
+import numpy as np
 from cosim.config import RunConfig
 from cosim.master import run_cosimulation
 from task.signals import Task
 
-
-def _rss_mb() -> float:
+def rss_mb():
     with open("/proc/self/status") as fh:
-        for line in fh:
-            if line.startswith("VmRSS:"):
-                return int(line.split()[1]) / 1024
-    raise RuntimeError("no VmRSS")
+        return next(int(line.split()[1]) / 1024 for line in fh if line.startswith("VmRSS:"))
+
+cfg = RunConfig(task=Task.paper("step"), duration=1.0)
+first, rss, same = None, {}, True
+for i in range(150):
+    res = run_cosimulation(sys.argv[1], sys.argv[2], cfg, progress=False)
+    assert res.completed
+    if first is None:
+        first = res.data.copy()
+    same = same and np.array_equal(res.data, first)
+    if i == 49:  # after warm-up: imports, tether table, allocator pools
+        path, finders = list(sys.path), len(sys.path_importer_cache)
+    if i in (49, 99, 149):
+        rss[i] = rss_mb()
+print(json.dumps({"rss": rss, "same": bool(same), "path": sys.path == path,
+                  "finders": len(sys.path_importer_cache) == finders}))
+"""
 
 
 def test_150_runs_in_one_process_without_memory_growth(regulator_fmu, plant_fmu):
     """A worker of a campaign runs thousands of FMU instances in one process: each run
     must leave nothing behind, in Python's import state or in memory."""
-    cfg = RunConfig(task=Task.paper("step"), duration=1.0)
-    first = None
-    rss = {}
-    for i in range(150):
-        res = run_cosimulation(regulator_fmu, plant_fmu, cfg, progress=False)
-        assert res.completed
-        if first is None:
-            first = res.data.copy()
-        else:
-            assert np.array_equal(res.data, first)  # every run the same
-        if i == 49:
-            # After warm-up: imports, tether table, allocator pools.
-            path, finders = list(sys.path), len(sys.path_importer_cache)
-        if i in (49, 99, 149):
-            rss[i] = _rss_mb()
+    out = subprocess.run([sys.executable, "-c", _MANY_RUNS, str(regulator_fmu),
+                          str(plant_fmu)], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    got = json.loads(out.stdout.splitlines()[-1])
+    assert got["same"]  # every run the same
     # pythonfmu's binary puts each instance's resources folder on sys.path (and the
     # import system caches a finder for it): the master takes them off with the folder.
-    assert sys.path == path and len(sys.path_importer_cache) == finders
+    assert got["path"] and got["finders"]
+    rss = {int(k): v for k, v in got["rss"].items()}
     # A leak grows both halves of the last 100 runs alike; a one-off allocation (a big
-    # dict of the process doubling) lands in one of them. Measured (2026-12-22): 0.03
-    # and 1.1 MB, pythonfmu's binary keeping a few hundred bytes an instance; with the
-    # slave class made anew at every instance (what the binary does to a class defined
-    # in the slave module) 1.5 MB in each half; keeping a run's 1001 x 13 rows, 5 MB.
+    # dict of the process doubling) lands in one of them. Measured (2026-12-23, this
+    # process alone): 0.50 and 0.11 MB, pythonfmu's binary keeping about 1.7 kB an
+    # instance (0.085 MB per 50 runs over 300); with the slave class made anew at every
+    # instance (what the binary does to a class defined in the slave module) 1.5 MB in
+    # each half; keeping a run's 1001 x 13 rows, 5 MB.
     assert min(rss[99] - rss[49], rss[149] - rss[99]) < 1.0, rss
 
 
