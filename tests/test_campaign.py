@@ -524,3 +524,23 @@ def test_a_worker_writes_an_fmu_whose_folder_a_killed_write_left_behind(tmp_path
     path = _local_file(tmp_path, blob)
     assert path == left / "X.fmu" and path.read_bytes() == blob.data
     assert _local_file(tmp_path, blob) == path
+
+
+def _busy(seconds: float) -> bool:
+    end = time.perf_counter() + seconds
+    while time.perf_counter() < end:
+        pass
+    return True
+
+
+def test_the_local_workers_keep_no_stack_samples():
+    """A campaign's worker runs thousands of runs: Dask's statistical profiler, on by
+    default, samples the running task's stack every 10 ms and keeps 1000 s of samples
+    (measured: a worker grew by 25 kB a run over 500 runs, 3.3 kB without it). The local
+    cluster's workers run with it off: busy for 1.5 s, they hold no sample (with it on,
+    66 to 81 samples)."""
+    from cosim.campaign.execution import local_client
+
+    with local_client(1) as client:
+        assert client.submit(_busy, 1.5, pure=False).result()
+        assert client.profile()["count"] == 0

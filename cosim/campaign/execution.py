@@ -24,8 +24,8 @@ import shutil
 import socket
 import tempfile
 import time
-from collections.abc import Callable
-from contextlib import ExitStack
+from collections.abc import Callable, Iterator
+from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -36,8 +36,8 @@ from cosim.campaign.spec import CampaignSpec, content_hash
 from cosim.config import RunConfig
 from cosim.errors import ConfigError
 
-__all__ = ["FmuBlob", "RunTask", "execute", "execute_group", "make_tasks", "run_config",
-           "run_tasks"]
+__all__ = ["FmuBlob", "RunTask", "execute", "execute_group", "local_client", "make_tasks",
+           "run_config", "run_tasks"]
 
 
 @dataclass(frozen=True)
@@ -257,6 +257,33 @@ def connect(address: str, timeout_s: float = 20.0):
         raise ConfigError(f"{why} ({type(exc).__name__}: {exc})") from None
 
 
+@contextmanager
+def local_client(workers: int) -> Iterator[Any]:
+    """A client of a cluster of ``workers`` processes on this machine, closed on exit:
+    loopback only, its scratch space in a temporary folder of this process, each worker
+    ending with this process, and no statistical profiler in the workers (it samples the
+    running task's stack every 10 ms and keeps the last 1000 seconds of samples: measured,
+    a worker grew by 25 kB a run over 500 runs with it, 3.3 kB without)."""
+    import dask
+    from dask.distributed import Client, LocalCluster
+
+    with ExitStack() as stack:
+        # cosim_<pid>_: a later run removes it if this process is killed.
+        local = Path(stack.enter_context(tempfile.TemporaryDirectory(
+            prefix=f"cosim_{os.getpid()}_dask_")))
+        # The scheduler's scratch space too (else $TMPDIR/dask-scratch-space stays).
+        stack.enter_context(dask.config.set({"temporary-directory": str(local),
+                                             "distributed.worker.profile.enabled": False}))
+        cluster = stack.enter_context(LocalCluster(
+            # Loopback only; its HTTP server on a free port (8787 may be taken).
+            n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
+            dashboard_address="127.0.0.1:0",
+            silence_logs=logging.ERROR, local_directory=str(local)))
+        client = stack.enter_context(Client(cluster))
+        client.register_plugin(_DieWithParent())
+        yield client
+
+
 def run_tasks(tasks: list[RunTask], regulator_blobs: dict[str, FmuBlob], plant: FmuBlob,
               on_result: Callable[[RunTask, dict[str, Any]], None], *,
               workers: int | None = None, client: Any = None,
@@ -269,28 +296,14 @@ def run_tasks(tasks: list[RunTask], regulator_blobs: dict[str, FmuBlob], plant: 
     wall time of the runs' part (s), rows, worker deaths.
     """
     import dask
-    from dask.distributed import LocalCluster, as_completed
+    from dask.distributed import as_completed
     from distributed import KilledWorker
 
     info: dict[str, Any] = {"rows": 0, "killed": 0}
     with ExitStack() as stack:
         stack.enter_context(dask.config.set({"distributed.scheduler.allowed-failures": 1}))
         if client is None:
-            from dask.distributed import Client
-
-            n = workers or os.cpu_count() or 1
-            # cosim_<pid>_: a later run removes it if this process is killed.
-            local = Path(stack.enter_context(tempfile.TemporaryDirectory(
-                prefix=f"cosim_{os.getpid()}_dask_")))
-            # The scheduler's scratch space too (else $TMPDIR/dask-scratch-space stays).
-            stack.enter_context(dask.config.set({"temporary-directory": str(local)}))
-            cluster = stack.enter_context(LocalCluster(
-                # Loopback only; its HTTP server on a free port (8787 may be taken).
-                n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
-                dashboard_address="127.0.0.1:0",
-                silence_logs=logging.ERROR, local_directory=str(local)))
-            client = stack.enter_context(Client(cluster))
-            client.register_plugin(_DieWithParent())
+            client = stack.enter_context(local_client(workers or os.cpu_count() or 1))
         info["workers"] = len(client.scheduler_info().get("workers", {}))
         t0 = time.perf_counter()
         regs = client.scatter(regulator_blobs, broadcast=True)
