@@ -54,10 +54,11 @@ def test_150_runs_in_one_process_without_memory_growth(regulator_fmu, plant_fmu)
     rss = {int(k): v for k, v in got["rss"].items()}
     # A leak grows both halves of the last 100 runs alike; a one-off allocation (a big
     # dict of the process doubling) lands in one of them. Measured (2026-12-23, this
-    # process alone): 0.50 and 0.11 MB, pythonfmu's binary keeping about 1.7 kB an
-    # instance (0.085 MB per 50 runs over 300); with the slave class made anew at every
-    # instance (what the binary does to a class defined in the slave module) 1.5 MB in
-    # each half; keeping a run's 1001 x 13 rows, 5 MB.
+    # process alone): 0.50 and 0.11 MB, pythonfmu's binary keeping about 1.7 kB of a
+    # run's two instances (0.085 MB per 50 runs over 300); with the slave class made anew
+    # at every instance (what the binary does to a class defined in the slave module)
+    # 1.5 MB in each half; a planted leak of 30 kB an instance, 3.7 and 3.0 MB; keeping
+    # a run's 1001 x 13 rows, 5 MB.
     assert min(rss[99] - rss[49], rss[149] - rss[99]) < 1.0, rss
 
 
