@@ -226,6 +226,22 @@ def test_the_damped_tether_follows_the_dynamic_line_in_the_closed_loop(tmp_path,
     assert miss[0]["F_c_rms_N"] > 3 * miss[2]["F_c_rms_N"]  # what the speed terms buy
 
 
+def test_what_the_damped_tether_misses_is_a_lag_of_its_speed_force():
+    """The line driven 2.5 m up and down about 10 m, open loop (docs/model.md): at a
+    50 s period the damped model misses it by 5.28 N RMS, nearly all of it in phase with
+    the depth (2.66 N/m; 0.98 N RMS left by the fit), what a lag of 0.81 s of the speed
+    force gives; at 200 s the in-phase part is 0.09 N/m (it grows as omega^2). Regression
+    guards, 10 % about those measured values (2026-12-23); the 200 s run (20 s of wall
+    time) is left to the study."""
+    from cosim.study.tether_validation import oscillation_residual
+
+    r = oscillation_residual(RovParameters(), 50.0)
+    assert r["rms_N"] == pytest.approx(5.28, rel=0.1)
+    assert r["in_phase_N_per_m"] == pytest.approx(2.66, rel=0.1)
+    assert r["left_N"] < 0.25 * r["rms_N"]  # the in-phase part is most of it
+    assert r["lag_s"] == pytest.approx(0.81, rel=0.1)
+
+
 def test_a_damaged_damping_entry_is_measured_again(tmp_path, monkeypatch):
     from plant.tether_damping import cached_damping
 
