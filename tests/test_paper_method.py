@@ -230,7 +230,7 @@ def test_what_the_damped_tether_misses_is_a_lag_of_its_speed_force():
     """The line driven 2.5 m up and down about 10 m, open loop (docs/model.md): at a
     50 s period the damped model misses it by 5.28 N RMS, nearly all of it in phase with
     the depth (2.66 N/m; 0.98 N RMS left by the fit), what a lag of 0.81 s of the speed
-    force gives; at 200 s the in-phase part is 0.09 N/m (it grows as omega^2). Regression
+    force gives; at 200 s the in-phase part is 0.09 N/m. Regression
     guards, 10 % about those measured values (2026-12-23); the 200 s run (20 s of wall
     time) is left to the study."""
     from cosim.study.tether_validation import oscillation_residual

@@ -7,8 +7,8 @@ coefficient of the force in a slow constant-speed descent and ascent, and the co
 1 ms step; then the closed loop of the harmonic task on the dynamic line against the
 same loop on the quasi-static table and on the damped one (``tether_model = 2``): their
 miss in the force on the ROV and in its depth; and what the damped model misses of the
-line driven up and down at a 50 s and a 200 s period. ``tests/test_tether_dynamic.py`` checks
-the same quantities.
+line driven up and down at a 50 s and a 200 s period. ``tests/test_tether_dynamic.py`` and
+``tests/test_paper_method.py`` check the same quantities.
 """
 
 from __future__ import annotations
