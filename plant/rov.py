@@ -25,7 +25,7 @@ from paramspec import ParameterError, param, validate
 from plant.propulsion import DRIVES, Drive, PropulsionParameters, Thruster
 from plant.tether import TetherConfig, TetherTable
 from plant.tether_cache import cache_root, cached_table
-from plant.tether_damping import cached_damping
+from plant.tether_damping import DampingTable, cached_damping
 from plant.tether_dynamic import (
     SEGMENTS_MAX,
     SEGMENTS_MIN,
@@ -203,6 +203,13 @@ class RovParameters:
         coefficient, N s^2/m^2, and mass, kg), or None when the ROV is held."""
         return (self.drag_coefficient_x, self.m) if self.towed else None
 
+    def damping(self, table: TetherTable, U: float) -> DampingTable:
+        """The damped quasi-static tether's speed terms (``tether_model = 2``) for the
+        quasi-static ``table`` in the flow ``U`` (m/s), measured about the initial depth
+        over the depths the table reaches short of taut (cached on disk)."""
+        return cached_damping(self.dynamic_tether(), table, -self.y0, U, self.towed_end(),
+                              reach=min(table.d_max, 0.9 * table.cfg.taut_depth))
+
     def dynamic_tether(self) -> DynamicTetherConfig:
         """The dynamic tether's line and numerics."""
         return DynamicTetherConfig(L_c=self.L_c, D_c=self.D_c, C_n=self.C_n, C_t=self.C_t,
@@ -284,8 +291,8 @@ class RovModel:
         self._tension0, self._tension1 = table.tension, after.tension
         self._damp0 = self._damp1 = None
         if p.tether_model == 2:
-            self._damp0 = self._damping(table, p.U_before)
-            self._damp1 = self._damping(after, p.U_after) if p.dv_wg != 0.0 else self._damp0
+            self._damp0 = p.damping(table, p.U_before).speed_force
+            self._damp1 = p.damping(after, p.U_after).speed_force if p.dv_wg != 0.0 else self._damp0
         self._c_h = 0.5 * p.rho * p.k_h * p.S
         self.ballast = p.trim_ballast()
         self._eta = p.eta_T
@@ -303,11 +310,6 @@ class RovModel:
         self._F_b0 = p.F_b + self.ballast
         self._F_b1 = self._F_b0 - p.W_payload
         self.reset()
-
-    def _damping(self, table: TetherTable, U: float):
-        p = self.params
-        return cached_damping(p.dynamic_tether(), table, -p.y0, U, p.towed_end(),
-                              reach=min(table.d_max, 0.9 * table.cfg.taut_depth)).speed_force
 
     def _new_line(self, x0: float) -> DynamicTether:
         p = self.params

@@ -73,11 +73,8 @@ def oscillation_residual(p: RovParameters, period: float, amplitude: float = 2.5
     constant), the RMS the fit leaves (N), and the lag of the speed force that such an
     in-phase part means, ``tau = stiffness / (c(depth) omega^2)`` (s): a first-order lag
     ``tau`` of ``-c v`` adds ``c tau v'``, and in this motion ``v' = omega^2 (d - depth)``."""
-    from plant.tether_damping import cached_damping
-
     table = tether_table(p.tether(p.U_before))
-    damping = cached_damping(p.dynamic_tether(), table, -p.y0, p.U_before, p.towed_end(),
-                             reach=min(table.d_max, 0.9 * table.cfg.taut_depth))
+    damping = p.damping(table, p.U_before)
     omega, dt = 2.0 * math.pi / period, 1e-3
     n = round(2.0 * period / dt)
     d = line(p, depth, cache)
