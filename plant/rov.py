@@ -8,7 +8,9 @@ and from ``t_payload`` on ``m + m_payload`` and ``F_b - W_payload`` replace ``m`
 
 ``y`` is the position relative to the vessel (m, positive up, so y = -10 is 10 m deep),
 ``v = y'`` (m/s). The tether force comes from a :class:`plant.tether.TetherTable` built
-once per parameter set; the step path is pure Python floats.
+once per parameter set; the step path is pure Python floats. The damped quasi-static
+tether (``tether_model = 2``) adds a third state, the lagged speed ``w`` its speed terms
+act on (:mod:`plant.tether_damping`).
 
 Uncertainty parameters, all neutral by default: a payload of mass ``m_payload`` and wet
 weight ``W_payload`` captured at ``t_payload``, a thrust efficiency ``eta_T``, a change
@@ -95,8 +97,8 @@ class RovParameters:
     tether_model: int = param(0, "1", "0 = quasi-static tether (a table over depth), "
                               "1 = dynamic lumped-mass line on MoorDyn v2 (fmi2GetFMUstate "
                               "is not supported with 1: the line's state cannot be saved), "
-                              "2 = quasi-static with the speed terms measured on the dynamic "
-                              "line", choices=(0, 1, 2))
+                              "2 = quasi-static with the speed terms and their lag measured "
+                              "on the dynamic line", choices=(0, 1, 2))
     tether_segments: int = param(50, "1", "segments of the dynamic tether",
                                  ge=SEGMENTS_MIN, le=SEGMENTS_MAX)
     tether_dt: float = param(2.5e-4, "s", "internal step of the dynamic tether (at most "
@@ -234,12 +236,16 @@ def tether_table(cfg: TetherConfig) -> TetherTable:
 
 
 class RovModel:
-    """State ``(t, y, v)``, held input ``u`` and outputs of the ROV.
+    """State ``(t, y, v)`` (and ``w`` with ``tether_model = 2``), held input ``u`` and
+    outputs of the ROV.
 
     Attributes
     ----------
     t, y, v : float
         Time (s), position (m, up), speed (m/s).
+    w : float
+        The lagged speed (m/s, up) the damped tether's speed terms act on,
+        ``tau w' = v - w``; ``v`` itself with another tether (or ``tau = 0``).
     u : float
         Control input held over the step, clamped to [-1, 1].
     u_v : float
@@ -270,14 +276,17 @@ class RovModel:
     each step advances it first from the state at the step's start, and the RK4 sub-steps
     take the mean of its forces at the step's two ends (the step's impulse of a force
     linear in time, exactly). With ``tether_model = 2`` the force is the table's plus the
-    speed terms ``-c(d) v + q(d) v^2`` measured on that line (:mod:`plant.tether_damping`).
+    speed terms ``-c(d) w + q(d) w^2`` measured on that line, ``w`` the speed through
+    the line's measured lag ``tau`` (:mod:`plant.tether_damping`), integrated with ``y``
+    and ``v`` in the same RK4 sub-steps.
     """
 
     __slots__ = (
         "E_el", "F_c", "F_h", "F_p", "I_a", "P_el", "P_shaft", "T_max", "_F_b0", "_F_b1",
         "_F_step", "_c_h", "_damp0", "_damp1", "_drive", "_dt", "_dyn", "_eta", "_evaluated_at",
-        "_m0", "_m1", "_operating_point", "_t_cur", "_t_pay", "_tab0", "_tab1", "_tension0", "_tension1",
-        "_thrust", "a", "ballast", "n_p", "overload", "params", "t", "u", "u_v", "v", "y",
+        "_m0", "_m1", "_operating_point", "_rate0", "_rate1", "_t_cur", "_t_pay", "_tab0",
+        "_tab1", "_tension0", "_tension1", "_thrust", "a", "ballast", "n_p", "overload",
+        "params", "t", "u", "u_v", "v", "w", "y",
     )
 
     def __init__(self, params: RovParameters | None = None) -> None:
@@ -290,9 +299,12 @@ class RovModel:
         self._tab0, self._tab1 = table.force, after.force
         self._tension0, self._tension1 = table.tension, after.tension
         self._damp0 = self._damp1 = None
+        self._rate0 = self._rate1 = 0.0  # 1 / tau (1/s); 0: no lag
         if p.tether_model == 2:
-            self._damp0 = p.damping(table, p.U_before).speed_force
-            self._damp1 = p.damping(after, p.U_after).speed_force if p.dv_wg != 0.0 else self._damp0
+            d0 = p.damping(table, p.U_before)
+            d1 = p.damping(after, p.U_after) if p.dv_wg != 0.0 else d0
+            self._damp0, self._damp1 = d0.speed_force, d1.speed_force
+            self._rate0, self._rate1 = (1.0 / d.tau if d.tau > 0.0 else 0.0 for d in (d0, d1))
         self._c_h = 0.5 * p.rho * p.k_h * p.S
         self.ballast = p.trim_ballast()
         self._eta = p.eta_T
@@ -325,7 +337,7 @@ class RovModel:
             self._dyn.close()
             self._dyn = self._new_line(self._dyn.x0)
         self.y = float(self.params.y0)
-        self.v = float(self.params.v0)
+        self.v = self.w = float(self.params.v0)  # as if moving at v0 for long
         self.u = self.u_v = 0.0
         self.overload = False
         self.E_el = 0.0
@@ -358,6 +370,12 @@ class RovModel:
         F_c = tab(-y) + damp(-y, v)
         return (self._eta * self._thrust(self.u_v, v) - self._c_h * abs(v) * v + F_c + F_b) / m
 
+    def _accel_lagged(self, y: float, v: float, w: float, t: float) -> float:
+        m, F_b = (self._m1, self._F_b1) if t >= self._t_pay else (self._m0, self._F_b0)
+        tab, damp = (self._tab1, self._damp1) if t >= self._t_cur else (self._tab0, self._damp0)
+        F_c = tab(-y) + damp(-y, w)
+        return (self._eta * self._thrust(self.u_v, v) - self._c_h * abs(v) * v + F_c + F_b) / m
+
     def evaluate(self) -> None:
         """Outputs ``a, F_p, F_h, F_c, T_max`` and the operating point at the current state
         and input."""
@@ -370,7 +388,7 @@ class RovModel:
             after = t >= self._t_cur
             self.F_c = (self._tab1 if after else self._tab0)(-y)
             if self._damp0 is not None:
-                self.F_c += (self._damp1 if after else self._damp0)(-y, v)
+                self.F_c += (self._damp1 if after else self._damp0)(-y, self.w)
             self.T_max = (self._tension1 if after else self._tension0)(-y)
         self._input_outputs()
         if self.T_max > self.params.F_break and self.divergence() is None:
@@ -400,8 +418,12 @@ class RovModel:
         """
         n = max(1, math.ceil(H / self._dt - 1e-9))
         h = H / n
+        if self._damp0 is not None:
+            self._advance_damped(t, n, h)
+            self._end_step(t, H)
+            return
         y, v = self.y, self.v
-        f = self._accel if self._damp0 is None else self._accel_damped
+        f = self._accel
         if self._dyn is not None:
             f = self._accel_dynamic
             if t >= self._t_cur:
@@ -419,8 +441,50 @@ class RovModel:
             k4v = f(y + h * k3y, k4y, ts)
             y += h / 6.0 * (v + 2.0 * k2y + 2.0 * k3y + k4y)
             v += h / 6.0 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v)
+        self.y = y
+        self.v = self.w = v
+        self._end_step(t, H)
+
+    def _advance_damped(self, t: float, n: int, h: float) -> None:
+        """``n`` RK4 sub-steps of ``h`` (s) from ``t`` of ``(y, v, w)``, the damped tether's
+        speed terms on the lagged speed ``w`` (on ``v`` for a flow without a lag)."""
+        y, v, w = self.y, self.v, self.w
+        f = self._accel_lagged
+        for j in range(n):
+            ts = t + j * h
+            r = self._rate1 if ts >= self._t_cur else self._rate0
+            if r == 0.0:  # this flow's line shows no lag: w is v
+                y, v = self._rk4_damped(y, v, ts, h)
+                w = v
+                continue
+            k1v, k1w = f(y, v, w, ts), r * (v - w)
+            v2, w2 = v + 0.5 * h * k1v, w + 0.5 * h * k1w
+            k2v, k2w = f(y + 0.5 * h * v, v2, w2, ts), r * (v2 - w2)
+            v3, w3 = v + 0.5 * h * k2v, w + 0.5 * h * k2w
+            k3v, k3w = f(y + 0.5 * h * v2, v3, w3, ts), r * (v3 - w3)
+            v4, w4 = v + h * k3v, w + h * k3w
+            k4v, k4w = f(y + h * v3, v4, w4, ts), r * (v4 - w4)
+            y += h / 6.0 * (v + 2.0 * v2 + 2.0 * v3 + v4)
+            v += h / 6.0 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v)
+            w += h / 6.0 * (k1w + 2.0 * k2w + 2.0 * k3w + k4w)
+        self.y, self.v, self.w = y, v, w
+
+    def _rk4_damped(self, y: float, v: float, t: float, h: float) -> tuple[float, float]:
+        """One RK4 sub-step of ``h`` (s) of ``(y, v)`` with the speed terms on ``v``."""
+        f = self._accel_damped
+        k1v = f(y, v, t)
+        k2y = v + 0.5 * h * k1v
+        k2v = f(y + 0.5 * h * v, k2y, t)
+        k3y = v + 0.5 * h * k2v
+        k3v = f(y + 0.5 * h * k2y, k3y, t)
+        k4y = v + h * k3v
+        k4v = f(y + h * k3y, k4y, t)
+        return (y + h / 6.0 * (v + 2.0 * k2y + 2.0 * k3y + k4y),
+                v + h / 6.0 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v))
+
+    def _end_step(self, t: float, H: float) -> None:
+        """The step's time, outputs and energy once the state is at ``t + H``."""
         self.t = t + H
-        self.y, self.v = y, v
         P_start = self.P_el
         self.evaluate()
         self.E_el += 0.5 * H * (P_start + self.P_el)

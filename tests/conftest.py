@@ -1,10 +1,14 @@
-"""Shared fixtures: FMUs built once per test session into a temporary folder."""
+"""Shared fixtures: FMUs built once per test run into a temporary folder that xdist's
+workers share."""
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import os
 import threading
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -100,8 +104,8 @@ def pytest_configure(config: pytest.Config) -> None:
 
 @pytest.fixture(scope="session", autouse=True)
 def _tether_cache(tmp_path_factory):
-    """The tether tables' disk cache (plant/tether_cache.py) in this session's temporary
-    folder, for this process and every process it starts, never the user's.
+    """The tether tables' disk cache (plant/tether_cache.py) in this run's temporary
+    folder, for every worker and every process they start, never the user's.
 
     Under mutmut (docs/testing.md) there is none: every mutant shares one source file,
     so one code version, and would read the unmutated tables. Each mutant's tests also
@@ -114,15 +118,39 @@ def _tether_cache(tmp_path_factory):
 
             tether_table.cache_clear()
     else:
-        os.environ["ROV_LFM_CACHE_DIR"] = str(tmp_path_factory.mktemp("tether-cache"))
+        os.environ["ROV_LFM_CACHE_DIR"] = str(_run_folder(tmp_path_factory, "tether-cache"))
+
+
+def _run_folder(tmp_path_factory, name: str) -> Path:
+    """The folder ``name`` of this test run, one for all of xdist's workers (in the run's
+    temporary folder, the parent of each worker's own), so that they build what it holds
+    once: the cache's entries are written whole and atomically, the FMUs under
+    :func:`_holding`."""
+    if os.environ.get("PYTEST_XDIST_WORKER") is None:
+        return tmp_path_factory.mktemp(name)
+    folder = tmp_path_factory.getbasetemp().parent / name
+    folder.mkdir(exist_ok=True)
+    return folder
+
+
+@contextlib.contextmanager
+def _holding(folder: Path) -> Iterator[None]:
+    """An exclusive lock on ``folder`` among this run's processes."""
+    fd = os.open(folder, os.O_RDONLY | os.O_DIRECTORY)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        os.close(fd)  # releases the lock
 
 
 @pytest.fixture(scope="session")
 def fmu_dir(tmp_path_factory) -> Path:
-    """The five FMUs and the SSP file, built once per session (per xdist worker) as
-    ``python -m cosim build`` builds them."""
-    d = tmp_path_factory.mktemp("fmus")
-    build_all(d)
+    """The five FMUs and the SSP file, built once per test run as ``python -m cosim
+    build`` builds them: the first worker builds, the others wait and find them current."""
+    d = _run_folder(tmp_path_factory, "fmus")
+    with _holding(d):
+        build_all(d)
     return d
 
 

@@ -252,6 +252,21 @@ def test_a_restored_fmu_state_continues_bit_identically(fmu_dir, name):
         fresh.freeFMUstate(restored)
 
 
+def test_a_restored_state_carries_the_damped_tethers_lagged_speed(fmu_dir):
+    """RovPlant with tether_model = 2 has a third state, the lagged speed its speed terms
+    act on: restored from a state taken mid-motion, the trace continues to the bit."""
+    path = fmu_dir / "RovPlant.fmu"
+    md = read_model_description(str(path))
+    with open_slave(path, parameters={"tether_model": 2}) as (slave, vr):
+        _drive(slave, md, vr, "RovPlant", 0, 300)
+        state = slave.getFMUstate()
+        first = _drive(slave, md, vr, "RovPlant", 300, 600)
+        slave.setFMUstate(state)
+        assert _drive(slave, md, vr, "RovPlant", 300, 600) == first
+        slave.freeFMUstate(state)
+    assert len(set(first)) > 1
+
+
 def test_a_state_restores_the_clock_and_foreign_bytes_are_refused(regulator_fmu):
     """The shim keeps its own record of where the next step starts in the state: after
     a restore, the step from the state's time is the one accepted."""

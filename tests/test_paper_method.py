@@ -204,17 +204,16 @@ def test_the_dynamic_line_reports_its_largest_segment_tension(tmp_path, monkeypa
 
 # -- the damped quasi-static tether ----------------------------------------------------
 
-def test_the_damped_tether_follows_the_dynamic_line_in_the_closed_loop(tmp_path, monkeypatch):
+def test_the_damped_tether_follows_the_dynamic_line_in_the_closed_loop():
     """tether_model = 2 against MoorDyn's line, the harmonic task with the criterion's
-    gains, every step (docs/model.md): F_c within 15 N RMS (measured 6.14 N; the table
-    alone misses by some 45 N); y regression guard 2.2 cm, measured 2.15 cm (the 2 cm
-    goal is missed at k_min = 37.1 by 1.5 mm; docs/model.md). Its
-    damping at 10 m is the dynamic line's speed coefficient measured independently
-    (tether_validation.speed_coefficient: 20 s of constant-speed motion each way)."""
+    gains, every step (docs/model.md): F_c within 15 N RMS (measured 2.68 N; the table
+    alone misses by 44.8 N), y within 2 cm RMS (measured 0.57 cm; 2.15 cm without the
+    lag). Its damping at 10 m is the dynamic line's speed coefficient measured
+    independently (tether_validation.speed_coefficient: 20 s of constant-speed motion
+    each way)."""
     from cosim.study.tether_validation import closed_loop_miss, speed_coefficient
     from plant.tether_damping import SPEED, cached_damping
 
-    monkeypatch.setenv("ROV_LFM_CACHE_DIR", str(tmp_path))
     p = RovParameters()
     table = tether_table(p.tether(2.5))
     d = cached_damping(p.dynamic_tether(), table, 10.0, 2.5, p.towed_end(), reach=45.0)
@@ -222,31 +221,34 @@ def test_the_damped_tether_follows_the_dynamic_line_in_the_closed_loop(tmp_path,
     assert d.speed_force(10.0, SPEED) - d.speed_force(10.0, -SPEED) == pytest.approx(
         up - down, rel=0.01)
     miss = closed_loop_miss()
-    assert miss[2]["F_c_rms_N"] < 15.0 and miss[2]["y_rms_m"] < 0.022
+    assert miss[2]["F_c_rms_N"] < 15.0 and miss[2]["y_rms_m"] < 0.02
     assert miss[0]["F_c_rms_N"] > 3 * miss[2]["F_c_rms_N"]  # what the speed terms buy
 
 
-def test_what_the_damped_tether_misses_is_a_lag_of_its_speed_force():
-    """The line driven 2.5 m up and down about 10 m, open loop (docs/model.md): at a
-    50 s period the damped model misses it by 5.28 N RMS, nearly all of it in phase with
-    the depth (2.66 N/m; 0.98 N RMS left by the fit), what a lag of 0.81 s of the speed
-    force gives; at 200 s the in-phase part is 0.09 N/m. Regression
-    guards, 10 % about those measured values (2026-12-23); the 200 s run (20 s of wall
-    time) is left to the study."""
+def test_the_damped_tether_lag_is_what_the_line_shows():
+    """The line driven 2.5 m up and down about 10 m at a 50 s period, open loop, over the
+    second period (docs/model.md): without a lag the speed terms leave 5.28 N RMS, nearly
+    all in phase with the depth, what a lag of 0.81 s gives; the model's tau is measured
+    apart (one period at 2.39 m after 10 s) and must agree with that (measured 0.80 s;
+    10 %, the two fits' spread over their amplitudes and windows); with it the miss is
+    0.86 N RMS and the in-phase part 0.006 N/m (regression guards: below 1 N, below
+    0.1 N/m against 2.66)."""
     from cosim.study.tether_validation import oscillation_residual
 
     r = oscillation_residual(RovParameters(), 50.0)
-    assert r["rms_N"] == pytest.approx(5.28, rel=0.1)
-    assert r["in_phase_N_per_m"] == pytest.approx(2.66, rel=0.1)
-    assert r["left_N"] < 0.25 * r["rms_N"]  # the in-phase part is most of it
-    assert r["lag_s"] == pytest.approx(0.81, rel=0.1)
+    assert r["tau_s"] == pytest.approx(0.81, rel=0.1)
+    assert r["rms_N"] < 1.0
+    assert abs(r["in_phase_N_per_m"]) < 0.1
+    assert abs(r["lag_s"]) < 0.05  # no lag left beyond the model's
 
 
 def test_a_damaged_damping_entry_is_measured_again(tmp_path, monkeypatch):
+    """Measured twice: on the coarsest line the dynamic tether allows (25 segments at
+    0.5 ms, a quarter of the default's cost)."""
     from plant.tether_damping import cached_damping
 
     monkeypatch.setenv("ROV_LFM_CACHE_DIR", str(tmp_path))
-    p = RovParameters()
+    p = RovParameters(tether_segments=25, tether_dt=5e-4)
     table = tether_table(p.tether(2.5))
     args = (p.dynamic_tether(), table, 10.0, 2.5, p.towed_end(), 45.0)
     first = cached_damping(*args)

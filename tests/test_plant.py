@@ -239,6 +239,51 @@ def test_rk4_against_solve_ivp():
     assert worst < 1e-9 + spread
 
 
+@pytest.mark.parametrize("lagged", [True, False])
+def test_the_damped_tether_integrates_as_solve_ivp_does(lagged, monkeypatch):
+    """tether_model = 2: the state (y, v, w) with the speed terms on the lagged speed w,
+    tau w' = v - w, 20 s open loop (u in 0.5 s pieces) against DOP853 on the same
+    equations written out here (the measured c(d), q(d) and tau are the model's data, not
+    its integrator); and a line measured without a lag (tau = 0): the terms on v. The
+    reference at two tolerances as above; |y - y_ref| < 1e-9 m + their spread (measured
+    below 1e-12 m), which a scheme that held w over a sub-step would miss by orders."""
+    from scipy.integrate import solve_ivp
+
+    measured = RovParameters().damping(tether_table(TOWED), 2.5)
+    assert 0.5 < measured.tau < 1.2  # measured 0.80 s (docs/model.md)
+    damping = measured if lagged else replace(measured, tau=0.0)
+    monkeypatch.setattr(RovParameters, "damping", lambda self, table, U: damping)
+    model = RovModel(RovParameters(tether_model=2))
+    thruster, table, ballast = Thruster(), tether_table(TOWED), _ballast()
+    dt, piece = 0.001, 500
+    refs = {rtol: [model.y, model.v, model.w] for rtol in (1e-12, 1e-13)}
+    worst = spread = 0.0
+
+    def rates(x, u):
+        y, v, w = x
+        w = w if lagged else v
+        return [v, (thruster.force(DRIVE(u), v) - 0.5 * 1025.0 * 1.5 * 0.5 * abs(v) * v
+                    + table.force(-y) + damping.speed_force(-y, w) + ballast) / 100.0,
+                (v - w) / damping.tau if lagged else 0.0]
+
+    for j in range(40):
+        u = 0.3 * math.sin(0.4 * j) + 0.1 * math.sin(1.7 * j)
+        model.set_input(u)
+        t0 = j * piece * dt
+        for k in range(piece):
+            model.advance(t0 + k * dt, dt)
+        for rtol, x0 in refs.items():
+            sol = solve_ivp(lambda _t, x, u=u: rates(x, u), (t0, t0 + piece * dt),
+                            x0, method="DOP853", rtol=rtol, atol=rtol * 1e-2)
+            refs[rtol] = list(sol.y[:, -1])
+        spread = max(spread, abs(refs[1e-12][0] - refs[1e-13][0]))
+        worst = max(worst, abs(model.y - refs[1e-13][0]))
+    assert (abs(model.v - model.w) > 1e-3) is lagged  # w lags v, or is v
+    assert model.F_c == table.force(-model.y) + damping.speed_force(-model.y, model.w)
+    assert spread < 1e-10, f"the reference itself is uncertain by {spread:.3g} m"
+    assert worst < 1e-9 + spread
+
+
 def _direct_force(cfg: TetherConfig, depth: float) -> float:
     """The shooting solution at ``depth`` (m), continued from near the taut end upward in
     0.5 m steps (the table is not used)."""

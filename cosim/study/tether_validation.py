@@ -4,11 +4,12 @@
 configuration: the settled force at rest at 7.5 / 10 / 12.5 m against the quasi-static
 table, its convergence in segments (25 / 50 / 100) and in the internal step, the speed
 coefficient of the force in a slow constant-speed descent and ascent, and the cost of a
-1 ms step; then the closed loop of the harmonic task on the dynamic line against the
-same loop on the quasi-static table and on the damped one (``tether_model = 2``): their
-miss in the force on the ROV and in its depth; and what the damped model misses of the
-line driven up and down at a 50 s and a 200 s period. ``tests/test_tether_dynamic.py`` and
-``tests/test_paper_method.py`` check the same quantities.
+1 ms step; what the damped model (``tether_model = 2``) misses of the line driven up
+and down, open loop, with and without its lag; then the closed loop of the harmonic and
+the step task on the dynamic line against the same loop on the quasi-static table and on
+the damped one: their miss in the force on the ROV and in its depth.
+``tests/test_tether_dynamic.py`` and ``tests/test_paper_method.py`` check the same
+quantities.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from dataclasses import replace
 import numpy as np
 
 from plant.rov import RovParameters, tether_table
+from plant.tether_damping import STEP, oscillate
 from plant.tether_dynamic import DynamicTether
 
 __all__ = ["closed_loop_miss", "line", "oscillation_residual", "rest_force",
@@ -64,41 +66,38 @@ def speed_coefficient(p: RovParameters, speed: float = 0.1, depth: float = 10.0,
 
 
 def oscillation_residual(p: RovParameters, period: float, amplitude: float = 2.5,
-                         depth: float = 10.0, cache=None) -> dict[str, float]:
+                         depth: float = 10.0, cache=None, lagged: bool = True
+                         ) -> dict[str, float]:
     """What the damped quasi-static model (``tether_model = 2``) misses of the dynamic
     line driven along ``depth + amplitude sin(2 pi t / period)`` (m, s), open loop: the
-    line's force less ``F_qs(d) - c(d) v + q(d) v^2`` over the second period (the first
-    lets the line forget its start). Returns its RMS (N), its part in phase with the
-    depth (N/m, a least-squares fit on ``d - depth``, ``v``, ``(d - depth)^2`` and a
-    constant), the RMS the fit leaves (N), and the lag of the speed force that such an
-    in-phase part means, ``tau = stiffness / (c(depth) omega^2)`` (s): a first-order lag
-    ``tau`` of ``-c v`` adds ``c tau v'``, and in this motion ``v' = omega^2 (d - depth)``."""
+    line's force less ``F_qs(d) - c(d) w + q(d) w^2`` (``w`` the speed through the
+    model's lag ``tau``; ``lagged`` false: ``w = v``, the model without it) over the
+    second period (the first lets the line forget its start). Returns its RMS (N), its
+    part in phase with the depth (N/m, a least-squares fit on ``d - depth``, ``v``,
+    ``(d - depth)^2`` and a constant), the RMS the fit leaves (N), the lag of the speed
+    force that such an in-phase part means beyond the model's, ``stiffness / (c(depth)
+    omega^2)`` (s: a first-order lag ``tau`` of ``-c v`` adds ``c tau v'``, and in this
+    motion ``v' = omega^2 (d - depth)``), and the model's ``tau`` (s)."""
     table = tether_table(p.tether(p.U_before))
     damping = p.damping(table, p.U_before)
-    omega, dt = 2.0 * math.pi / period, 1e-3
-    n = round(2.0 * period / dt)
-    d = line(p, depth, cache)
-    rows = []
-    try:
-        x0 = depth
-        for k in range(1, n + 1):
-            x = depth + amplitude * math.sin(omega * k * dt)
-            v = (x0 - x) / dt  # up; the end moves from x0 to x over the step
-            F = d.advance(dt, x0, v)  # the force at the step's end, at x
-            if k > n // 2:
-                rows.append((x, v, F - table.force(x) - damping.speed_force(x, v)))
-            x0 = x
-    finally:
-        d.close()
-    x, v, res = np.array(rows).T
+    omega = 2.0 * math.pi / period
+    rows = oscillate(p.dynamic_tether(), table, depth, amplitude, p.U_before, p.towed_end(),
+                     2.0 * period, period, cache)
+    # The model's lagged speed: exact over each step, whose speed is constant.
+    decay = math.exp(-STEP / damping.tau) if lagged and damping.tau > 0.0 else 0.0
+    w, kept = 0.0, []
+    for k, (x, v, F) in enumerate(rows):
+        w = v + (w - v) * decay
+        if k >= len(rows) // 2:
+            kept.append((x, v, F - table.force(x) - damping.speed_force(x, w)))
+    x, v, res = np.array(kept).T
     X = np.column_stack([x - depth, v, (x - depth) ** 2, np.ones_like(x)])
     coef, *_ = np.linalg.lstsq(X, res, rcond=None)
-    # speed_force is q v^2 - c v: its odd part at 1 m/s is c.
-    c = 0.5 * (damping.speed_force(depth, -1.0) - damping.speed_force(depth, 1.0))
     return {"rms_N": float(np.sqrt(np.mean(res * res))),
             "in_phase_N_per_m": float(coef[0]),
             "left_N": float(np.sqrt(np.mean((res - X @ coef) ** 2))),
-            "lag_s": float(coef[0] / (c * omega * omega))}
+            "lag_s": float(coef[0] / (damping.damping_at(depth) * omega * omega)),
+            "tau_s": damping.tau}
 
 
 def step_cost(p: RovParameters, steps: int = 5000) -> float:
@@ -167,17 +166,22 @@ def main() -> None:
                 f"(down {down:.2f} N, up {up:.2f} N)")
         out(f"{name} cost of a 1 ms step: {1e6 * step_cost(p):.1f} us")
     say("the damped model against the line driven up and down, 2.5 m about 10 m, open loop")
-    for period in (50.0, 200.0):
-        r = oscillation_residual(RovParameters(), period)
-        out(f"towed, period {period:.0f} s: damped model misses {r['rms_N']:.2f} N RMS, "
-            f"{r['in_phase_N_per_m']:.2f} N/m in phase with the depth ({r['left_N']:.2f} N "
-            f"RMS left), as a lag of the speed force {r['lag_s']:.2f} s")
+    for towed, period in ((True, 50.0), (True, 200.0), (False, 50.0)):
+        for lagged in (True, False):
+            r = oscillation_residual(RovParameters(towed=towed), period, lagged=lagged)
+            out(f"{'towed' if towed else 'held'}, period {period:.0f} s, damped model "
+                f"{'with its lag' if lagged else 'without a lag'} (tau = "
+                f"{r['tau_s'] if lagged else 0.0:.2f} s): misses {r['rms_N']:.2f} N RMS, "
+                f"{r['in_phase_N_per_m']:.3f} N/m in phase with the depth "
+                f"({r['left_N']:.3f} N RMS left), a lag beyond the model's {r['lag_s']:.3f} s")
     names = {0: "quasi-static table", 2: "damped quasi-static"}
-    say("closed loop on the dynamic line against the quasi-static models (3 runs of 100 s)")
-    for m, miss in closed_loop_miss().items():
-        out(f"harmonic task, criterion gains, {names[m]} against the dynamic line: F_c "
-            f"{miss['F_c_rms_N']:.2f} N RMS ({miss['F_c_max_N']:.1f} N at most), y "
-            f"{100 * miss['y_rms_m']:.2f} cm RMS ({100 * miss['y_max_m']:.1f} cm at most)")
+    for task in ("harmonic", "step"):
+        say(f"closed loop on the dynamic line against the quasi-static models, {task} task "
+            "(3 runs of 100 s)")
+        for m, miss in closed_loop_miss(scenario=task).items():
+            out(f"{task} task, criterion gains, {names[m]} against the dynamic line: F_c "
+                f"{miss['F_c_rms_N']:.2f} N RMS ({miss['F_c_max_N']:.1f} N at most), y "
+                f"{100 * miss['y_rms_m']:.2f} cm RMS ({100 * miss['y_max_m']:.2f} cm at most)")
 
 
 if __name__ == "__main__":
