@@ -228,15 +228,18 @@ def test_the_damped_tether_follows_the_dynamic_line_in_the_closed_loop():
 def test_the_damped_tether_lag_is_what_the_line_shows():
     """The line driven 2.5 m up and down about 10 m at a 50 s period, open loop, over the
     second period (docs/model.md): without a lag the speed terms leave 5.28 N RMS, nearly
-    all in phase with the depth, what a lag of 0.81 s gives; the model's tau is measured
-    apart (one period at 2.39 m after 10 s) and must agree with that (measured 0.80 s;
-    10 %, the two fits' spread over their amplitudes and windows); with it the miss is
-    0.86 N RMS and the in-phase part 0.006 N/m (regression guards: below 1 N, below
-    0.1 N/m against 2.66)."""
+    all in phase with the depth, what a lag of 0.81 s gives (regression guard, 10 %); the
+    model's tau is measured apart (one period at 2.39 m after 10 s) and must agree with
+    that (measured 0.80 s; 10 %, the two fits' spread over their amplitudes and windows);
+    with it the miss is 0.86 N RMS and the in-phase part 0.006 N/m (regression guards:
+    below 1 N, below 0.1 N/m against 2.66)."""
     from cosim.study.tether_validation import oscillation_residual
 
+    bare = oscillation_residual(RovParameters(), 50.0, lagged=False)
     r = oscillation_residual(RovParameters(), 50.0)
-    assert r["tau_s"] == pytest.approx(0.81, rel=0.1)
+    assert bare["lag_s"] == pytest.approx(0.81, rel=0.1)
+    assert r["tau_s"] == pytest.approx(bare["lag_s"], rel=0.1)
+    assert bare["rms_N"] > 4 * r["rms_N"]  # what the lag buys (measured 6.1 times)
     assert r["rms_N"] < 1.0
     assert abs(r["in_phase_N_per_m"]) < 0.1
     assert abs(r["lag_s"]) < 0.05  # no lag left beyond the model's
