@@ -26,13 +26,14 @@ from functools import lru_cache
 from paramspec import ParameterError, param, validate
 from plant.propulsion import DRIVES, Drive, PropulsionParameters, Thruster
 from plant.tether import TetherConfig, TetherTable
-from plant.tether_cache import cache_root, cached_table
+from plant.tether_cache import cached_table
 from plant.tether_damping import DampingTable, cached_damping
 from plant.tether_dynamic import (
     SEGMENTS_MAX,
     SEGMENTS_MIN,
     DynamicTether,
     DynamicTetherConfig,
+    settled_cache,
 )
 from plant.tether_dynamic import check as check_line
 
@@ -235,6 +236,19 @@ def tether_table(cfg: TetherConfig) -> TetherTable:
     return cached_table(cfg)
 
 
+def _rk4(f, y: float, v: float, t: float, h: float) -> tuple[float, float]:
+    """One classical RK4 step of ``h`` (s) from ``t`` of ``y' = v, v' = f(y, v, t)``."""
+    k1v = f(y, v, t)
+    k2y = v + 0.5 * h * k1v
+    k2v = f(y + 0.5 * h * v, k2y, t)
+    k3y = v + 0.5 * h * k2v
+    k3v = f(y + 0.5 * h * k2y, k3y, t)
+    k4y = v + h * k3v
+    k4v = f(y + h * k3y, k4y, t)
+    return (y + h / 6.0 * (v + 2.0 * k2y + 2.0 * k3y + k4y),
+            v + h / 6.0 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v))
+
+
 class RovModel:
     """State ``(t, y, v)`` (and ``w`` with ``tether_model = 2``), held input ``u`` and
     outputs of the ROV.
@@ -325,10 +339,8 @@ class RovModel:
 
     def _new_line(self, x0: float) -> DynamicTether:
         p = self.params
-        root = cache_root()
         return DynamicTether(p.dynamic_tether(), x0, -p.y0, p.U_before,
-                             cache=root / "moordyn" if root is not None else None,
-                             towed=p.towed_end())
+                             cache=settled_cache(), towed=p.towed_end())
 
     def reset(self, t0: float = 0.0) -> None:
         """Initial state ``(y0, v0)`` at time ``t0`` (s), zero input."""
@@ -431,16 +443,7 @@ class RovModel:
             F_start = self._dyn.F_c
             self._F_step = 0.5 * (F_start + self._dyn.advance(H, -y, v))
         for j in range(n):
-            ts = t + j * h
-            k1v = f(y, v, ts)
-            k2y = v + 0.5 * h * k1v
-            k2v = f(y + 0.5 * h * v, k2y, ts)
-            k3y = v + 0.5 * h * k2v
-            k3v = f(y + 0.5 * h * k2y, k3y, ts)
-            k4y = v + h * k3v
-            k4v = f(y + h * k3y, k4y, ts)
-            y += h / 6.0 * (v + 2.0 * k2y + 2.0 * k3y + k4y)
-            v += h / 6.0 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v)
+            y, v = _rk4(f, y, v, t + j * h, h)
         self.y = y
         self.v = self.w = v
         self._end_step(t, H)
@@ -454,7 +457,7 @@ class RovModel:
             ts = t + j * h
             r = self._rate1 if ts >= self._t_cur else self._rate0
             if r == 0.0:  # this flow's line shows no lag: w is v
-                y, v = self._rk4_damped(y, v, ts, h)
+                y, v = _rk4(self._accel_damped, y, v, ts, h)
                 w = v
                 continue
             k1v, k1w = f(y, v, w, ts), r * (v - w)
@@ -468,19 +471,6 @@ class RovModel:
             v += h / 6.0 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v)
             w += h / 6.0 * (k1w + 2.0 * k2w + 2.0 * k3w + k4w)
         self.y, self.v, self.w = y, v, w
-
-    def _rk4_damped(self, y: float, v: float, t: float, h: float) -> tuple[float, float]:
-        """One RK4 sub-step of ``h`` (s) of ``(y, v)`` with the speed terms on ``v``."""
-        f = self._accel_damped
-        k1v = f(y, v, t)
-        k2y = v + 0.5 * h * k1v
-        k2v = f(y + 0.5 * h * v, k2y, t)
-        k3y = v + 0.5 * h * k2v
-        k3v = f(y + 0.5 * h * k2y, k3y, t)
-        k4y = v + h * k3v
-        k4v = f(y + h * k3y, k4y, t)
-        return (y + h / 6.0 * (v + 2.0 * k2y + 2.0 * k3y + k4y),
-                v + h / 6.0 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v))
 
     def _end_step(self, t: float, H: float) -> None:
         """The step's time, outputs and energy once the state is at ``t + H``."""

@@ -41,6 +41,7 @@ from plant.tether_dynamic import (
     DynamicTetherConfig,
     DynamicTetherError,
     moordyn_problem,
+    settled_cache,
 )
 
 __all__ = ["HALF_RANGE", "PERIOD", "RUN_IN", "SPEED", "DampingTable", "cached_damping",
@@ -131,9 +132,8 @@ def measure(cfg: DynamicTetherConfig, table, depth0: float, U: float,
     for v in (-SPEED, SPEED):  # down (v is up, the depth grows), then up
         first = grid[0] if v < 0 else grid[-1]
         start = min(first + v * RUN_IN, reach)  # RUN_IN seconds before the grid's first depth
-        root = cache_root()
         line = DynamicTether(cfg, table.offset(start), start, U, towed=towed,
-                             cache=root / "moordyn" if root is not None else None)
+                             cache=settled_cache())
         try:
             forces, depth, k = {}, start, 0
             targets = grid if v < 0 else grid[::-1]
@@ -182,8 +182,7 @@ def oscillate(cfg: DynamicTetherConfig, table, centre: float, amplitude: float, 
     force)`` (m, m/s, N) at the end of each 1 ms step (the end moves at that speed over
     it). ``cache`` is the settled-state folder (default: the tether cache's)."""
     if cache is None:
-        root = cache_root()
-        cache = root / "moordyn" if root is not None else None
+        cache = settled_cache()
     omega = 2.0 * math.pi / period
     line = DynamicTether(cfg, table.offset(centre), centre, U, towed=towed, cache=cache)
     rows = []

@@ -36,7 +36,13 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from paramspec import ParameterError, RovError
-from plant.tether_cache import read_entry, read_regular, write_atomically, write_entry
+from plant.tether_cache import (
+    cache_root,
+    read_entry,
+    read_regular,
+    write_atomically,
+    write_entry,
+)
 
 __all__ = [
     "DynamicTether",
@@ -44,6 +50,7 @@ __all__ = [
     "DynamicTetherError",
     "TetherUnstableError",
     "moordyn_problem",
+    "settled_cache",
 ]
 
 #: Largest stable internal step over a segment's axial wave time ``l / c``, measured with
@@ -201,6 +208,12 @@ def _quiet_stdout():
     finally:
         os.dup2(saved, 1)
         os.close(saved)
+
+
+def settled_cache() -> Path | None:
+    """The folder of settled lines in the tether cache (None when the cache is off)."""
+    root = cache_root()
+    return root / "moordyn" if root is not None else None
 
 
 class DynamicTether:
