@@ -10,6 +10,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import pytest
 from patience import hang_guard
@@ -117,6 +118,49 @@ def test_bench_ends_128_plus_n_with_one_error_line(tmp_path, fmu_dir):
     assert "Traceback" not in rest and not (tmp_path / "b.json").exists()
     time.sleep(0.5)
     assert list(scratch.iterdir()) == []  # the drivers' scratch folders went too
+
+
+def _extracted_by(scratch, marker: str) -> bool:
+    """Whether a live process whose command line holds ``marker`` has extracted a
+    regulator under ``scratch`` (its pid is in the folder's name)."""
+    for _, names, _ in os.walk(scratch):  # unlike rglob, unbothered by folders going
+        for name in names:
+            if not (name.startswith("cosim_") and "_regulator_" in name):
+                continue
+            try:
+                cmdline = (Path("/proc") / name.split("_")[1] / "cmdline").read_bytes()
+            except OSError:
+                continue
+            if marker.encode() in cmdline:
+                return True
+    return False
+
+
+@pytest.mark.parametrize("drivers, marker", [((), "cosim.study.startup"),
+                                             (("cli-run",), "run\0--scenario")])
+def test_a_stop_while_a_child_process_measures_leaves_no_extraction(tmp_path, fmu_dir,
+                                                                     drivers, marker):
+    """The start-up phases and the ``cli-run`` driver are measured in child processes,
+    which a stop of the bench kills: the FMUs they had extracted go with the bench's own
+    folders. The signal is sent once the child's regulator folder exists."""
+    scratch = tmp_path / "tmp"
+    scratch.mkdir()
+    proc = subprocess.Popen([sys.executable, "-m", "cosim", "bench", "--steps", "100000",
+                             "--repeats", "1", "--fmu-dir", str(fmu_dir),
+                             *(("--drivers", *drivers) if drivers else ())],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env={**os.environ, "TMPDIR": str(scratch)})
+    deadline = time.monotonic() + hang_guard(30)
+    while not _extracted_by(scratch, marker):
+        if time.monotonic() > deadline or proc.poll() is not None:
+            proc.kill()
+            pytest.fail(f"the child never extracted its regulator: {proc.communicate()}")
+        time.sleep(0.005)
+    proc.send_signal(signal.SIGTERM)
+    _, rest = proc.communicate(timeout=hang_guard(3))
+    assert proc.returncode == 143, rest
+    time.sleep(0.5)
+    assert list(scratch.rglob("*")) == []
 
 
 def test_outside_a_deferred_block_a_signal_raises_at_once():

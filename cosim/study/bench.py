@@ -45,9 +45,10 @@ from collections.abc import Callable, Iterator
 from contextlib import ExitStack, contextmanager
 from pathlib import Path
 
+from cosim import stopping
 from cosim.config import RunConfig
 from cosim.fmi.build import SSP_NAME
-from cosim.fmi.instance import FmuInstance
+from cosim.fmi.instance import TEMP_PREFIX, FmuInstance
 from cosim.master import check_run, run_cosimulation
 from cosim.master.loop import run_loop, wire
 from cosim.outcome import RunStatus
@@ -236,9 +237,14 @@ def _libcosimpy_ssp(ssp_path: Path, n: int) -> float:
 def _cli_run(fmu_dir: Path, n: int, out: Path) -> float:
     cmd = [sys.executable, "-m", "cosim", "run", "--scenario", "step", "--no-plot", "--quiet",
            "--duration", f"{n * 0.001:.12g}", "--fmu-dir", str(fmu_dir), "--out", str(out)]
-    t0 = time.perf_counter()
-    proc = subprocess.run(cmd, capture_output=True, text=True)
-    elapsed = time.perf_counter() - t0
+    # As in startup.measure: the child's temporary folders inside one of ours, the child
+    # killed with this process.
+    with tempfile.TemporaryDirectory(prefix=f"{TEMP_PREFIX}{os.getpid()}_cli_run_") as tmp:
+        t0 = time.perf_counter()
+        proc = subprocess.run(cmd, capture_output=True, text=True,
+                              env=os.environ | {"TMPDIR": tmp},
+                              preexec_fn=stopping.die_with_parent)
+        elapsed = time.perf_counter() - t0
     shutil.rmtree(out, ignore_errors=True)
     if proc.returncode != 0:
         raise DriverError(f"python -m cosim run failed: {proc.stderr.strip()}")

@@ -15,6 +15,7 @@ import json
 import os
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -57,11 +58,18 @@ def measure(reg_path: Path, plant_path: Path, cache: str, *,
             plant_parameters: dict[str, float] | None = None) -> dict:
     """Seconds of each phase in a child process whose tether cache is ``cache`` (a
     folder, or ``""`` for none); ``fixed`` is everything after the imports."""
+    from cosim import stopping
+    from cosim.fmi.instance import TEMP_PREFIX
+
     args = [f"{k}={v!r}" for k, v in (plant_parameters or {}).items()]
-    out = subprocess.run(
-        [sys.executable, "-m", "cosim.study.startup", str(reg_path), str(plant_path), *args],
-        env=os.environ | {"ROV_LFM_CACHE_DIR": cache}, capture_output=True, text=True,
-        timeout=300, cwd=Path(__file__).resolve().parents[2])
+    # The child's temporary folders (its FMUs' extractions) inside one of ours, and the
+    # child killed with this process: a stop here kills it before it can remove them.
+    with tempfile.TemporaryDirectory(prefix=f"{TEMP_PREFIX}{os.getpid()}_startup_") as tmp:
+        out = subprocess.run(
+            [sys.executable, "-m", "cosim.study.startup", str(reg_path), str(plant_path),
+             *args], env=os.environ | {"ROV_LFM_CACHE_DIR": cache, "TMPDIR": tmp},
+            capture_output=True, text=True, timeout=300,
+            cwd=Path(__file__).resolve().parents[2], preexec_fn=stopping.die_with_parent)
     if out.returncode != 0:
         raise StartupError(f"start-up measurement failed: {out.stderr.strip()[-500:]}")
     return json.loads(out.stdout)
