@@ -8,17 +8,13 @@ getter or setter, built once, so a call costs a dict lookup and a function call.
 from __future__ import annotations
 
 import abc
-import copy
-import json
 import math
 import operator
-import os
 import struct
 import sys
 import threading
 import weakref
 from array import array
-from pathlib import Path
 from typing import Any
 
 from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real
@@ -26,33 +22,18 @@ from pythonfmu.enums import Fmi2Status
 from pythonfmu.variables import Boolean
 
 from paramspec import ParameterError, RovError, Signal, SlaveSpec, fmu_state, specs
+from paramspec.slave_common import (
+    REFERENCE,
+    check_state,
+    check_step,
+    restore_state,
+    running_python,
+    state_from_bytes,
+    state_to_bytes,
+    take_state,
+)
 
 __all__ = ["AccessTables", "check_step", "register_parameters", "register_signals"]
-
-
-def _add_build_site_packages() -> None:
-    """Append the build interpreter's site-packages to ``sys.path`` when it is the one
-    running this FMU (a C host that loaded its libpython, or the build venv itself).
-
-    Another interpreter (Debian's python3, another version) keeps its own packages: the
-    build's compiled ones would not load in it. Appended last, these folders never shadow
-    what a Python host already provides.
-    """
-    # The folder the top-level package sits in: the FMU's resources/ (in an FMU this
-    # module is <bundle>.paramspec.slave_support).
-    listing = Path(__file__).resolve().parents[__name__.count(".")] / "python_paths.txt"
-    if not listing.is_file():
-        return
-    head, *folders = listing.read_text().splitlines()
-    build = json.loads(head)
-    same = (tuple(build["version"]) == sys.version_info[:2]
-            and os.path.realpath(build["base_prefix"]) == os.path.realpath(sys.base_prefix))
-    for line in folders if same else ():
-        if line and line not in sys.path:
-            sys.path.append(line)
-
-
-_add_build_site_packages()
 
 
 def register_parameters(slave: Fmi2Slave, params_cls: type) -> list[str]:
@@ -206,113 +187,6 @@ def get_string(self, vrs):
 
 def set_string(self, vrs, values):
     _refuse(self, vrs, "String", {})
-
-
-#: A slave's attributes that are FMI machinery, not state: pythonfmu's registry of
-#: variables (getters that close over the slave), its log and identity, our access tables,
-#: and what the slave found of the machine it runs on (whether moordyn imports).
-_NOT_STATE = frozenset({"vars", "log_queue", "_tables", "_fast", "_input_bounds",
-                        "instance_name", "resources", "visible", "guid", "author",
-                        "license", "version", "copyright", "_moordyn",
-                        "modelName", "description", "default_experiment"})
-
-
-class _Refused:
-    """A state that could not be taken or read, and why: setting it is an error."""
-
-    __slots__ = ("reason",)
-
-    def __init__(self, reason: str) -> None:
-        self.reason = reason
-
-
-def _state_of(slave) -> dict[str, Any]:
-    return {k: v for k, v in vars(slave).items() if k not in _NOT_STATE}
-
-
-def _get_fmu_state(self):
-    """A deep copy of everything else: the model or law object with all its internal
-    state, the inputs, the parameters, the flags (initialized, failed). A slave whose
-    state cannot be copied (``_state_refusal()`` says why) logs an error and gives none."""
-    refusal = getattr(self, "_state_refusal", lambda: None)()
-    if refusal is None:
-        try:
-            return copy.deepcopy(_state_of(self))
-        except (TypeError, copy.Error) as exc:
-            refusal = f"the slave's state cannot be copied ({exc})"
-    log_error(self, f"fmi2GetFMUstate refused: {refusal}")
-    return _Refused(refusal)
-
-
-def _check_attributes(state, reference: dict[str, Any]) -> None:
-    """Raise :class:`paramspec.fmu_state.StateError` unless ``state`` has the attributes
-    of ``reference`` (a slave's), each value of the same type."""
-    if not isinstance(state, dict):
-        raise fmu_state.StateError("the state is not a table of attributes")
-    if set(state) != set(reference):
-        raise fmu_state.StateError(
-            f"the state's attributes are not this slave's (missing "
-            f"{sorted(set(reference) - set(state))}, unknown "
-            f"{sorted(set(state) - set(reference))})")
-    for name, value in state.items():
-        fmu_state.check_like(value, reference[name], name)
-
-
-def _set_fmu_state(self, state) -> None:
-    """Every attribute of ``state`` at once, each checked against this slave's own (the
-    same names, each value of the same type); nothing changes if one is refused."""
-    if isinstance(state, _Refused):
-        log_error(self, f"fmi2SetFMUstate refused: {state.reason}")
-        return
-    try:
-        _check_attributes(state, _state_of(self))
-    except fmu_state.StateError as exc:
-        log_error(self, f"fmi2SetFMUstate refused: {exc}")
-        return
-    # A copy again: the host may set one state any number of times.
-    for name, value in copy.deepcopy(state).items():
-        setattr(self, name, value)
-
-
-def _fmu_state_to_bytes(cls, state) -> bytes:
-    # Data only (paramspec.fmu_state): a state travels as a file and must never run code.
-    if isinstance(state, _Refused):  # never handed to the host (the shim frees it): empty
-        return fmu_state.encode(cls.__name__, {})
-    return fmu_state.encode(cls.__name__, state)
-
-
-def _fmu_state_from_bytes(cls, data: bytes):
-    # Never raises (pythonfmu would make that fmi2Fatal): a refusal is set as an error.
-    try:
-        return fmu_state.decode(cls.__name__, data)
-    except fmu_state.StateError as exc:
-        return _Refused(str(exc))
-
-
-#: The instance name of the slaves made to know a class's attributes (never claimed).
-_REFERENCE = "rovfmu-state-reference"
-_REFERENCES: dict[type, dict[str, Any]] = {}
-
-
-def _reference_state(cls) -> dict[str, Any]:
-    """The state of a fresh ``cls`` slave (made once): the attributes and types a state
-    of that class must have."""
-    if cls not in _REFERENCES:
-        _REFERENCES[cls] = _state_of(cls(instance_name=_REFERENCE, resources="", visible=False))
-    return _REFERENCES[cls]
-
-
-def _check_state(cls, data: bytes) -> str | None:
-    """Why the serialized state ``data`` cannot be read into a ``cls`` slave, or None:
-    the shim asks before handing the bytes on."""
-    state = _fmu_state_from_bytes(cls, data)
-    if isinstance(state, _Refused):
-        return state.reason
-    try:
-        _check_attributes(state, _reference_state(cls))
-    except fmu_state.StateError as exc:
-        return str(exc)
-    return None
 
 
 # The shim's fast path (cosim/fmi/shim/fmu_shim.c, "fast path"). pythonfmu's binary builds
@@ -494,9 +368,11 @@ _ACCESSORS = {
     "get_real": get_real, "get_integer": get_integer, "get_boolean": get_boolean,
     "get_string": get_string, "set_real": set_real, "set_integer": set_integer,
     "set_boolean": set_boolean, "set_string": set_string,
-    "_get_fmu_state": _get_fmu_state, "_set_fmu_state": _set_fmu_state,
-    "_fmu_state_to_bytes": classmethod(_fmu_state_to_bytes),
-    "_fmu_state_from_bytes": classmethod(_fmu_state_from_bytes),
+    "_get_fmu_state": lambda self: take_state(self, log_error, "fmi2GetFMUstate"),
+    "_set_fmu_state": lambda self, state: restore_state(self, state, log_error,
+                                                        "fmi2SetFMUstate"),
+    "_fmu_state_to_bytes": classmethod(state_to_bytes),
+    "_fmu_state_from_bytes": classmethod(state_from_bytes),
     "_fast_publish": _fast_publish, "_fast_step": _fast_step, "_fast_pull": _fast_pull,
     "_fast_refresh": _fast_refresh, "_fast_messages": _fast_messages,
 }
@@ -514,7 +390,7 @@ def fast_access(cls: type) -> type:
 
     def registered_init(self, **kwargs):
         init(self, **kwargs)
-        if kwargs.get("instance_name") != _REFERENCE:  # a reference is never claimed
+        if kwargs.get("instance_name") != REFERENCE:  # a reference is never claimed
             _CREATED[threading.get_ident()] = weakref.ref(self)
 
     cls.__init__ = registered_init
@@ -532,35 +408,8 @@ def fast_access(cls: type) -> type:
     cls.do_step = checked_step
     module = sys.modules[cls.__module__]
     module._rovfmu_claim = _claim  # what the shim looks for
-    module._rovfmu_check_state = lambda data: _check_state(cls, data)
+    module._rovfmu_check_state = lambda data: check_state(cls, data)
     return cls
-
-
-def check_step(step_size: float, T_delta: float) -> int | str:
-    """Number of internal periods in a communication step, or an error message.
-
-    The step must be a whole multiple of ``T_delta`` within 1e-9 relative. A vanishing
-    step (``|H| <= 1e-9 T_delta``, e.g. the rounding left at the end of a master's summed
-    clock, 1e-13 s in OMSimulator) is zero periods: a no-op.
-    """
-    if math.isfinite(step_size) and abs(step_size) <= 1e-9 * T_delta:
-        return 0
-    if not (math.isfinite(step_size) and step_size > 0.0):
-        return f"communication step size {step_size!r} s is invalid: valid is (0, inf)"
-    n = round(step_size / T_delta)
-    if n < 1 or abs(n * T_delta - step_size) > 1e-9 * step_size:
-        return (
-            f"communication step size {step_size!r} s is not a whole multiple of "
-            f"T_delta = {T_delta!r} s (within 1e-9 relative)"
-        )
-    return n
-
-
-def running_python() -> str:
-    """Which Python runs the FMU, and how to give it another: for a missing package."""
-    return (f"The FMU runs on Python {sys.version.split()[0]} at {sys.base_prefix}: install "
-            "the package for it, or run the FMU on a Python that has it (in a host that is "
-            "not Python, name its executable in the environment variable ROV_FMU_PYTHON)")
 
 
 def log_error(slave: Fmi2Slave, message: str) -> None:

@@ -14,18 +14,9 @@ slave scripts share a name in one process.
 
 from pythonfmu import Fmi2Slave
 
-from paramspec import SlaveSpec
 from paramspec.slave_support import regulator_adapter
-from regulator.law import LfmParameters, LfmRegulator
-from regulator.signals import CHI_I, E_I, U_HAT, U_HOLD, Y_G, E, U, Y, saturation_flag
-
-#: What the FMU declares; read by the adapter and by the build. Every output but
-#: ``u_hold`` is recomputed from the inputs when one is set; ``e_i`` and ``chi_i`` only
-#: change then when exit prediction re-initialises them.
-SLAVE = SlaveSpec(LfmParameters, (Y_G, Y, U, U_HAT, E, E_I, CHI_I, U_HOLD,
-                                  saturation_flag("integrators hold")),
-                  feedthrough=dict.fromkeys(("u", "u_hat", "e", "e_i", "chi_i", "saturated"),
-                                            ("y_g", "y")))
+from regulator.law import LfmRegulator
+from regulator.lfm_spec import SLAVE
 
 
 @regulator_adapter(LfmRegulator, SLAVE)

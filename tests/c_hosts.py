@@ -1,5 +1,6 @@
-"""The test C host (tests/c_host/cosim_host.c) and the way the tests run it: with an empty
-environment, optionally on a machine that lacks the build's Python."""
+"""The test C hosts (tests/c_host/cosim_host.c, FMI 2.0; tests/c_host/fmi3_host.c, FMI 3.0)
+and the way the tests run them: with an empty environment, optionally on a machine that
+lacks the build's Python."""
 
 from __future__ import annotations
 
@@ -14,17 +15,21 @@ import numpy as np
 from fmpy import extract, read_model_description
 
 SOURCE = Path(__file__).parent / "c_host" / "cosim_host.c"
+#: Debian's python3 (3.11.2 with its numpy, scipy, lxml, attrs and msgpack: .ci/run
+#: installs them), the Python of "another machine".
+DEBIAN_PYTHON = "/usr/bin/python3"
+SOURCE3 = Path(__file__).parent / "c_host" / "fmi3_host.c"
 
 
-def compile_host(dest: Path, link: tuple[str, ...] = ()) -> Path:
-    """Compile the host into ``dest`` (a folder), linked with the libraries ``link``
-    too (paths) if given; returns the executable."""
+def compile_host(dest: Path, link: tuple[str, ...] = (), source: Path = SOURCE) -> Path:
+    """Compile the host ``source`` into ``dest`` (a folder), linked with the libraries
+    ``link`` too (paths) if given; returns the executable."""
     cc = shutil.which("gcc") or shutil.which("cc")
     assert cc is not None, "gcc is needed for the C host tests (.ci/run installs it)"
-    exe = dest / "cosim_host"
+    exe = dest / source.stem
     include = Path(fmpy.__file__).parent / "c-code"
     extra = ["-Wl,--no-as-needed", *link] if link else []
-    subprocess.run([cc, "-O2", "-Wall", f"-I{include}", "-o", str(exe), str(SOURCE), *extra,
+    subprocess.run([cc, "-O2", "-Wall", f"-I{include}", "-o", str(exe), str(source), *extra,
                     "-ldl", "-lm"], check=True)
     return exe
 

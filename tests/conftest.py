@@ -6,14 +6,18 @@ from __future__ import annotations
 import contextlib
 import fcntl
 import os
+import shutil
+import subprocess
+import sys
 import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+from c_hosts import DEBIAN_PYTHON
 
-from cosim.fmi.build import SSP_NAME, build_all
+from cosim.fmi.build import ROOT, SSP_NAME, build_all
 
 #: The longest tests (s, setup and call, from ``pytest --durations`` on the project's
 #: 2-core machine, 2026-12-17), started first: xdist's workers then share the rest of the
@@ -146,7 +150,7 @@ def _holding(folder: Path) -> Iterator[None]:
 
 @pytest.fixture(scope="session")
 def fmu_dir(tmp_path_factory) -> Path:
-    """The five FMUs and the SSP file, built once per test run as ``python -m cosim
+    """The six FMUs and the SSP file, built once per test run as ``python -m cosim
     build`` builds them: the first worker builds, the others wait and find them current."""
     d = _run_folder(tmp_path_factory, "fmus")
     with _holding(d):
@@ -168,6 +172,12 @@ def regulator_fmu(fmu_dir) -> Path:
 
 
 @pytest.fixture(scope="session")
+def regulator3_fmu(fmu_dir) -> Path:
+    """The FMI 3.0 Regulator."""
+    return fmu_dir / "Regulator3.fmu"
+
+
+@pytest.fixture(scope="session")
 def plant_fmu(fmu_dir) -> Path:
     return fmu_dir / "RovPlant.fmu"
 
@@ -180,3 +190,39 @@ def task_fmu(fmu_dir) -> Path:
 @pytest.fixture(scope="session")
 def ssp_file(fmu_dir) -> Path:
     return fmu_dir / SSP_NAME
+
+
+@pytest.fixture(scope="session")
+def debian_fmpy(tmp_path_factory) -> Path:
+    """fmpy for Debian's python3: its package copied (pure Python); numpy, lxml, attrs and
+    msgpack from Debian's packages. The master (cosim/) runs from the checkout."""
+    if not Path(DEBIAN_PYTHON).is_file():
+        pytest.fail(f"{DEBIAN_PYTHON} is needed (.ci/run installs python3-numpy and co.)")
+    import fmpy
+
+    site = tmp_path_factory.mktemp("debian-site")
+    shutil.copytree(Path(fmpy.__file__).parent, site / "fmpy",
+                    ignore=shutil.ignore_patterns("__pycache__"))
+    return site
+
+
+@pytest.fixture(scope="session")
+def other_fmus(tmp_path_factory) -> Path:
+    """Regulator.fmu and Regulator3.fmu built from another source tree, whose law has
+    another default gain (k = 20 1/m instead of 24.8): the same model identifiers, other
+    code."""
+    tree = tmp_path_factory.mktemp("other-tree")
+    for name in ("cosim", "paramspec", "plant", "regulator", "task"):
+        shutil.copytree(ROOT / name, tree / name, ignore=shutil.ignore_patterns("__pycache__"))
+    shutil.copy(ROOT / "pyproject.toml", tree)
+    law = tree / "regulator" / "law.py"
+    text = law.read_text()
+    assert text.count("param(24.8,") == 1
+    law.write_text(text.replace("param(24.8,", "param(20.0,"))
+    dest = tmp_path_factory.mktemp("other-fmus")
+    code = ("import sys; from cosim.fmi.build import build_fmu, ROOT; "
+            "assert str(ROOT) == sys.argv[1], ROOT; "
+            "[build_fmu(n, sys.argv[2]) for n in ('Regulator', 'Regulator3')]")
+    subprocess.run([sys.executable, "-c", code, str(tree), str(dest)], check=True, cwd=tree,
+                   env={**os.environ, "PYTHONPATH": str(tree)})
+    return dest

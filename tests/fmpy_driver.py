@@ -1,4 +1,5 @@
-"""A minimal fmpy ``FMU2Slave`` driver for tests: the way a user's script would drive an FMU."""
+"""Minimal fmpy ``FMU2Slave`` and ``FMU3Slave`` drivers for tests: the way a user's script
+would drive an FMU."""
 
 from __future__ import annotations
 
@@ -9,6 +10,7 @@ from pathlib import Path
 
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave, defaultCallbacks, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
+from fmpy.fmi3 import FMU3Slave
 
 
 @contextmanager
@@ -46,6 +48,39 @@ def open_slave(path, name="instance", parameters=None, start=0.0, messages=None,
                 slave.setBoolean([vr[key]], [bool(value)])
             else:
                 slave.setReal([vr[key]], [float(value)])
+        slave.exitInitializationMode()
+        yield slave, vr
+        slave.terminate()
+    finally:
+        slave.freeInstance()
+        shutil.rmtree(folder, ignore_errors=True)
+
+
+@contextmanager
+def open_slave3(path, name="instance", parameters=None, start=0.0, messages=None,
+                logging_on=False):
+    """:func:`open_slave` for an FMI 3.0 FMU: ``(slave, vr)``, an initialized FMU3Slave;
+    ``messages`` gets ``(status, category, message)`` tuples."""
+    md = read_model_description(str(path))
+    folder = extract(str(path))
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    kind = {v.name: v.type for v in md.modelVariables}
+    slave = FMU3Slave(guid=md.guid, unzipDirectory=folder,
+                      modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
+    log = None
+    if messages is not None:
+        def log(env, status, category, message):
+            messages.append((status, category.decode(), message.decode()))
+    try:
+        slave.instantiate(loggingOn=logging_on, logMessage=log)
+        slave.enterInitializationMode(startTime=start)
+        for key, value in (parameters or {}).items():
+            if kind[key] == "Int32":
+                slave.setInt32([vr[key]], [int(value)])
+            elif kind[key] == "Boolean":
+                slave.setBoolean([vr[key]], [bool(value)])
+            else:
+                slave.setFloat64([vr[key]], [float(value)])
         slave.exitInitializationMode()
         yield slave, vr
         slave.terminate()

@@ -13,16 +13,22 @@ from __future__ import annotations
 
 import glob
 import json
-import os
 import re
-import shutil
 import subprocess
 import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
-from c_hosts import BUILD_PYTHON, ClosedLoop, compile_host, elsewhere, environment, read_csv
+from c_hosts import (
+    BUILD_PYTHON,
+    DEBIAN_PYTHON,
+    ClosedLoop,
+    compile_host,
+    elsewhere,
+    environment,
+    read_csv,
+)
 from fmpy_driver import fmu_variant, open_slave
 from patience import hang_guard
 
@@ -31,7 +37,6 @@ from cosim.fmi.build import PYTHON_VERSIONS, ROOT
 from cosim.master import run_cosimulation
 from task.signals import Task
 
-DEBIAN_PYTHON = "/usr/bin/python3"
 DEBIAN_LIBPYTHON = "/usr/lib/x86_64-linux-gnu/libpython3.11.so.1.0"
 
 
@@ -271,20 +276,6 @@ def test_a_bad_rov_fmu_python_is_refused_not_replaced(host_binary, regulator_fmu
 
 # -- fmpy in Debian's python3 ------------------------------------------------------------
 
-@pytest.fixture(scope="module")
-def debian_fmpy(tmp_path_factory) -> Path:
-    """fmpy for Debian's python3: its package copied (pure Python); numpy, lxml, attrs and
-    msgpack from Debian's packages. The master (cosim/) runs from the checkout."""
-    if not Path(DEBIAN_PYTHON).is_file():
-        pytest.fail(f"{DEBIAN_PYTHON} is needed (.ci/run installs python3-numpy and co.)")
-    import fmpy
-
-    site = tmp_path_factory.mktemp("debian-site")
-    shutil.copytree(Path(fmpy.__file__).parent, site / "fmpy",
-                    ignore=shutil.ignore_patterns("__pycache__"))
-    return site
-
-
 _MASTER = """
 import json, sys
 from cosim.config import RunConfig
@@ -338,23 +329,9 @@ def test_without_scipy_a_heavy_tether_is_one_clear_error(debian_fmpy, regulator_
 # -- two builds in one process ---------------------------------------------------------
 
 @pytest.fixture(scope="module")
-def other_regulator(tmp_path_factory) -> Path:
-    """Regulator.fmu built from another source tree, whose law has another default gain
-    (k = 20 1/m instead of 24.8): the same model identifier, other code."""
-    tree = tmp_path_factory.mktemp("other-tree")
-    for name in ("cosim", "paramspec", "plant", "regulator", "task"):
-        shutil.copytree(ROOT / name, tree / name, ignore=shutil.ignore_patterns("__pycache__"))
-    shutil.copy(ROOT / "pyproject.toml", tree)
-    law = tree / "regulator" / "law.py"
-    text = law.read_text()
-    assert text.count("param(24.8,") == 1
-    law.write_text(text.replace("param(24.8,", "param(20.0,"))
-    dest = tmp_path_factory.mktemp("other-fmus")
-    code = ("import sys; from cosim.fmi.build import build_fmu, ROOT; "
-            "assert str(ROOT) == sys.argv[1], ROOT; build_fmu('Regulator', sys.argv[2])")
-    subprocess.run([sys.executable, "-c", code, str(tree), str(dest)], check=True, cwd=tree,
-                   env={**os.environ, "PYTHONPATH": str(tree)})
-    return dest / "Regulator.fmu"
+def other_regulator(other_fmus) -> Path:
+    """Regulator.fmu built from another source tree (conftest.py's other_fmus)."""
+    return other_fmus / "Regulator.fmu"
 
 
 _REPLAY = """

@@ -179,3 +179,41 @@ def test_outside_a_deferred_block_a_signal_raises_at_once():
             stopping._handler(signal.SIGTERM, None)
     finally:
         stopping.reset()
+
+
+_SIGNAL_IN_THE_IMPORT = """
+import os, signal, sys
+from cosim import stopping
+from cosim.errors import FmuError
+from cosim.fmi.instance import FmuInstance
+
+class SignalInTheSlavesImport:
+    # The signal arrives while the FMU's slave module is being imported (by the FMU's
+    # binary, inside fmi2Instantiate): the handler's exception is raised in that import.
+    def find_spec(self, name, path=None, target=None):
+        if name.startswith("slave_rovplant_"):
+            os.kill(os.getpid(), signal.SIGTERM)
+        return None
+
+stopping.install()
+sys.meta_path.insert(0, SignalInTheSlavesImport())
+with FmuInstance(sys.argv[1], "plant") as inst:
+    try:
+        inst.instantiate(0.0, {})
+    except stopping.Interrupted as exc:
+        print("interrupted", exc.exit_code)
+    except FmuError as exc:
+        print("FmuError", exc)
+"""
+
+
+def test_a_signal_inside_an_fmus_instantiation_is_the_interruption(plant_fmu, tmp_path):
+    """The FMU reports the import its Python could not finish as a failed fmi2Instantiate;
+    the master knows a stop signal came and says the run was interrupted (exit 143), not
+    that the FMU cannot run on this Python (seen from ``bench`` on a fast machine, its
+    signal landing in the plant's instantiation)."""
+    proc = subprocess.run([sys.executable, "-c", _SIGNAL_IN_THE_IMPORT, str(plant_fmu)],
+                          capture_output=True, text=True, timeout=hang_guard(20),
+                          env={**os.environ, "TMPDIR": str(tmp_path)})
+    assert proc.stdout.strip() == "interrupted 143", proc.stdout + proc.stderr
+    assert list(tmp_path.iterdir()) == []  # its extraction went with it

@@ -139,3 +139,32 @@ def test_the_dynamic_tether_refuses_to_give_a_state(plant_fmu):
             slave.getFMUstate()
         assert "the dynamic tether's MoorDyn line cannot be saved" in messages[-1][3]
         slave.doStep(0.0, 0.001)
+
+
+@pytest.mark.parametrize("name", ["Regulator", "RovPlant"])
+def test_a_pointer_that_is_not_a_state_given_out_is_refused(fmu_dir, name):
+    """What fmusim 0.0.39 does (the state itself passed to fmi2FreeFMUstate, not its
+    address), a state used after it was freed, a state of another instance: each
+    fmi2Error with a message, nothing dereferenced as a state (pythonfmu's binary alone
+    segfaults on the first); the instance then takes and frees its states as before."""
+    import ctypes
+
+    path = fmu_dir / f"{name}.fmu"
+    messages: list = []
+    with open_slave(path, "a", messages=messages) as (a, _), open_slave(path, "b") as (b, _):
+        state = a.getFMUstate()
+        as_address = ctypes.cast(state, ctypes.POINTER(ctypes.c_void_p))
+        with pytest.raises(FMICallException, match="status 3"):
+            a.fmi2FreeFMUstate(a.component, as_address)
+        assert "fmi2FreeFMUstate refused" in messages[-1][3], messages
+        with pytest.raises(FMICallException, match="status 3"):
+            b.setFMUstate(state)  # another instance's
+        a.setFMUstate(state)
+        a.freeFMUstate(state)
+        with pytest.raises(FMICallException, match="status 3"):
+            a.setFMUstate(state)  # freed
+        assert "is not an FMU state this instance gave out" in messages[-1][3], messages
+        again = a.getFMUstate()
+        a.doStep(0.0, 0.001)
+        a.setFMUstate(again)
+        a.freeFMUstate(again)

@@ -15,10 +15,11 @@ def add_parser(sub) -> None:
     """Add ``build`` to the subcommands ``sub``."""
     p = sub.add_parser("build", help="build the FMUs and the SSP file into fmus/",
                        formatter_class=Formatter,
-                       description="Build the five FMUs (Regulator, PidRegulator, InverseDynamics, "
-                                   "RovPlant, Task) that are missing, damaged or stale against "
-                                   "their sources, and RovDepthControl.ssp; each file is written "
-                                   "whole or not at all.")
+                       description="Build the six FMUs (FMI 2.0: Regulator, PidRegulator, "
+                                   "InverseDynamics, RovPlant, Task; FMI 3.0: Regulator3) that "
+                                   "are missing, damaged or stale against their sources, and "
+                                   "RovDepthControl.ssp; each file is written whole or not at "
+                                   "all.")
     p.add_argument("--out", default=str(default_fmu_dir()), help="destination folder")
     p.add_argument("--force", action="store_true", help="rebuild even if up to date")
     p.set_defaults(func=main)

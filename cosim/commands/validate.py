@@ -12,11 +12,12 @@ __all__ = ["add_parser", "main"]
 
 def add_parser(sub) -> None:
     """Add ``validate`` to the subcommands ``sub``."""
-    p = sub.add_parser("validate", help="check FMUs: FMI 2.0 schema, fmpy validation, a short run",
+    p = sub.add_parser("validate", help="check FMUs: FMI schema, fmpy validation, a short run",
                        formatter_class=Formatter,
                        description="Check FMUs (default: the project's, built if needed) against "
-                                   "the FMI 2.0 schema and fmpy's validation, and simulate each for "
-                                   "50 ms with fmpy's simulate_fmu. Exit code 1 if any fails.")
+                                   "the FMI 2.0 or 3.0 schema and fmpy's validation, and simulate "
+                                   "each for 50 ms with fmpy's simulate_fmu. Exit code 1 if any "
+                                   "fails.")
     p.add_argument("fmus", nargs="*", metavar="FMU", help="FMU files to check")
     fmu_dir_option(p)
     quiet_option(p)
@@ -25,7 +26,7 @@ def add_parser(sub) -> None:
 
 def main(args: argparse.Namespace) -> int:
     """PASS or FAIL per FMU, with each check's problems; 1 if any fails."""
-    from cosim.fmi.build import FMU_NAMES
+    from cosim.fmi.build import FMI3_NAMES, FMU_NAMES
     from cosim.fmi.validate import validate_fmu_file
 
     if args.fmus:
@@ -36,7 +37,7 @@ def main(args: argparse.Namespace) -> int:
                                "FMU file")
     else:
         built_fmus(args.fmu_dir, args.quiet)
-        paths = [args.fmu_dir / f"{name}.fmu" for name in FMU_NAMES]
+        paths = [args.fmu_dir / f"{name}.fmu" for name in (*FMU_NAMES, *FMI3_NAMES)]
     failed = 0
     for path in paths:
         report = validate_fmu_file(path)

@@ -38,12 +38,14 @@ from cosim.fmi.instance import TEMP_PREFIX, remove_stale_folders
 from paramspec import SlaveSpec, specs
 
 __all__ = [
-    "FMU_NAMES", "BuildError", "FmuSource", "build_all", "build_fmu", "bundle_name", "compile_shim",
-    "fmu_is_current", "source_hash",
+    "FMI3_NAMES", "FMU_NAMES", "BuildError", "FmuSource", "build_all", "build_fmu", "bundle_name",
+    "compile_shim", "fmu_is_current", "source_hash",
 ]
 
 ROOT = Path(__file__).resolve().parents[2]
-SHIM_SOURCE = Path(__file__).resolve().parent / "shim" / "fmu_shim.c"
+SHIM_FOLDER = Path(__file__).resolve().parent / "shim"
+#: The shim's source for each FMI version (both include python_host.h and shim_states.h).
+SHIM_SOURCES = {2: SHIM_FOLDER / "fmu_shim.c", 3: SHIM_FOLDER / "fmu_shim3.c"}
 #: Inside the archive: the build interpreter (version, prefix) and its site-packages
 #: folders, which the slave adds only when that interpreter is the one running it.
 PYTHON_PATHS_ENTRY = "resources/python_paths.txt"
@@ -92,6 +94,8 @@ class FmuSource:
     name: str
     script: Path
     packages: tuple[Path, ...]
+    #: The FMI version: 2 (pythonfmu) or 3 (pythonfmu3).
+    fmi: int = 2
 
     @property
     def module(self) -> str:
@@ -102,7 +106,8 @@ class FmuSource:
     def files(self) -> list[Path]:
         """Every source file the FMU is built from, sorted."""
         # pyproject.toml: the version the model description states.
-        out = [Path(__file__).resolve(), SHIM_SOURCE, ROOT / "pyproject.toml"]
+        out = [Path(__file__).resolve(), SHIM_SOURCES[self.fmi], SHIM_FOLDER / "python_host.h",
+               SHIM_FOLDER / "shim_states.h", ROOT / "pyproject.toml"]
         for pkg in self.packages:
             out += [p for p in pkg.rglob("*.py") if "__pycache__" not in p.parts]
         return sorted(set(out))
@@ -127,8 +132,15 @@ SOURCES: dict[str, FmuSource] = {
     "Task": FmuSource(
         "Task", ROOT / "task" / "slave_task.py", (ROOT / "task", ROOT / "paramspec"),
     ),
+    "Regulator3": FmuSource(
+        "Regulator3", ROOT / "regulator" / "slave_regulator3.py",
+        (ROOT / "regulator", ROOT / "paramspec"), fmi=3,
+    ),
 }
-FMU_NAMES = tuple(SOURCES)
+#: The FMI 2.0 FMUs (the master's, the SSP's).
+FMU_NAMES = tuple(n for n, s in SOURCES.items() if s.fmi == 2)
+#: The FMI 3.0 FMUs.
+FMI3_NAMES = tuple(n for n, s in SOURCES.items() if s.fmi == 3)
 
 
 def source_hash(src: FmuSource) -> str:
@@ -247,6 +259,69 @@ def _complete_model_description(xml: bytes, src: FmuSource) -> ET.Element:
     return root
 
 
+def _complete_model_description3(xml: bytes, src: FmuSource) -> ET.Element:
+    """:func:`_complete_model_description` for an FMI 3.0 model description (pythonfmu3's):
+    units on every Float64 (the independent ``time`` in s), bounds, each output's
+    ``dependencies`` by value reference, ``InitialUnknown``s, a ``DefaultExperiment``."""
+    spec: SlaveSpec = importlib.import_module(src.module).SLAVE
+    units, ranges = {**spec.units(), "time": "s"}, spec.ranges()
+    root = ET.fromstring(xml)
+    root.attrib.pop("generationDateAndTime", None)
+    root.set("version", _version())
+    variables = root.find("ModelVariables")
+    used_units: set[str] = set()
+    outputs: list[int] = []
+    parameters: list[int] = []
+    vr_of: dict[str, int] = {}
+    for var in variables:
+        name, vr = var.get("name"), int(var.get("valueReference"))
+        vr_of[name] = vr
+        lo, hi = ranges.get(name, (None, None))
+        if var.tag == "Float64":
+            if name not in units:
+                raise BuildError(f"{src.name}: no unit declared for Float64 variable {name!r}")
+            var.set("unit", units[name])
+            used_units.add(units[name])
+            bounds = (None if lo is None else f"{lo:.16g}", None if hi is None else f"{hi:.16g}")
+        elif var.tag == "Int32":
+            bounds = (None if lo is None else str(int(lo)), None if hi is None else str(int(hi)))
+        else:
+            bounds = (None, None)
+        for attr, value in zip(("min", "max"), bounds, strict=True):
+            if value is not None:
+                var.set(attr, value)
+        if var.get("causality") == "output":
+            outputs.append(vr)
+        elif var.get("causality") == "parameter":
+            parameters.append(vr)
+    unknown = used_units - UNIT_BASES.keys()
+    if unknown:
+        raise BuildError(f"{src.name}: units without a definition: {sorted(unknown)}")
+    unit_defs = ET.Element("UnitDefinitions")
+    for name in sorted(used_units):
+        unit = ET.SubElement(unit_defs, "Unit", name=name)
+        ET.SubElement(unit, "BaseUnit", {k: str(v) for k, v in UNIT_BASES[name].items()})
+    # FMI 3.0 order: CoSimulation, UnitDefinitions, TypeDefinitions, LogCategories,
+    # DefaultExperiment, ModelVariables, ModelStructure.
+    root.insert(list(root).index(root.find("CoSimulation")) + 1, unit_defs)
+    root.insert(list(root).index(variables), _default_experiment(spec))
+    structure = root.find("ModelStructure")
+    for child in list(structure):
+        structure.remove(child)
+    names = {vr: n for n, vr in vr_of.items()}
+    for vr in outputs:
+        deps = [str(vr_of[d]) for d in spec.dependencies(names[vr])]
+        ET.SubElement(structure, "Output", valueReference=str(vr), dependencies=" ".join(deps),
+                      dependenciesKind=" ".join(["dependent"] * len(deps)))
+    # As in FMI 2.0: at initialization an output depends on its inputs and on every
+    # parameter.
+    for vr in outputs:
+        deps = sorted({vr_of[d] for d in spec.dependencies(names[vr])} | set(parameters))
+        ET.SubElement(structure, "InitialUnknown", valueReference=str(vr),
+                      dependencies=" ".join(map(str, deps)))
+    return root
+
+
 def _libpython() -> Path:
     libdir = Path(sysconfig.get_config_var("LIBDIR") or "")
     name = sysconfig.get_config_var("INSTSONAME") or sysconfig.get_config_var("LDLIBRARY") or ""
@@ -270,12 +345,13 @@ def _sonames() -> list[str]:
     return [f"libpython{a}.{b}.so.1.0" for a, b in ordered]
 
 
-def compile_shim(model_identifier: str, dest: Path) -> None:
-    """Compile the FMI shim (cosim/fmi/shim/fmu_shim.c) for ``model_identifier`` into ``dest``.
+def compile_shim(model_identifier: str, dest: Path, fmi: int = 2) -> None:
+    """Compile the FMI ``fmi`` shim (:data:`SHIM_SOURCES`) for ``model_identifier`` into
+    ``dest``.
 
-    The shim is the FMU's binary; it forwards to pythonfmu's binary, renamed
-    ``<model_identifier>_pythonfmu.so``, and records this interpreter's libpython and
-    home, and the other libpythons to look for, for hosts that are not Python programs.
+    The shim is the FMU's binary; it forwards to pythonfmu's (pythonfmu3's) binary,
+    renamed ``<model_identifier>_pythonfmu.so``, and records this interpreter's libpython
+    and home, and the other libpythons to look for, for hosts that are not Python programs.
     """
     import fmpy
 
@@ -288,7 +364,7 @@ def compile_shim(model_identifier: str, dest: Path) -> None:
         f'-DSHIM_LIBPYTHON="{_libpython()}"', f'-DSHIM_PYTHONHOME="{sys.base_prefix}"',
         f'-DSHIM_SONAMES="{":".join(_sonames())}"',
         f'-DSHIM_INNER="{model_identifier}_pythonfmu.so"',
-        "-o", str(dest), str(SHIM_SOURCE), "-lpthread", "-ldl", "-lm",
+        "-o", str(dest), str(SHIM_SOURCES[fmi]), "-lpthread", "-ldl", "-lm",
     ]
     # gcc's temporary files beside its output (the build's own folder, removed with it),
     # and gcc killed with this process, however it ends.
@@ -310,6 +386,39 @@ from .variables import Boolean, Integer, Real, String
 '''
 PYTHONFMU_RUNTIME = ("__init__", "_version", "default_experiment", "enums", "fmi2slave",
                      "logmsg", "variables")
+#: The same for pythonfmu3.
+PYTHONFMU3_INIT = b'''"""pythonfmu3's slave side as rov-lfm-cosim bundles it (the builder stays behind)."""
+from ._version import __version__
+from .cosimulation import CoSimulation
+from .default_experiment import DefaultExperiment
+from .enums import Fmi3Causality, Fmi3Initial, Fmi3Status, Fmi3Variability
+from .fmi3slave import Fmi3Slave, Fmi3SlaveBase, Fmi3StepResult
+from .variables import Boolean, Enumeration, Float64, Int32, Int64, String, UInt64
+'''
+PYTHONFMU3_RUNTIME = ("__init__", "_version", "cosimulation", "default_experiment", "enums",
+                      "fmi3slave", "logmsg", "modelexchange", "unit", "variable_types",
+                      "variables")
+
+
+@dataclass(frozen=True)
+class _Generator:
+    """What differs between pythonfmu (FMI 2.0) and pythonfmu3 (FMI 3.0) builds."""
+
+    package: str  # the generator's package, bundled in the FMU
+    base: str  # the class the slave derives from
+    runtime: tuple[str, ...]  # its modules an FMU runs
+    init: bytes  # its __init__ as bundled
+    binaries: str  # the platform folder of the binary
+    dropped: tuple[str, ...]  # what its builder writes that the FMU does not keep
+
+
+_GENERATORS = {
+    2: _Generator("pythonfmu", "Fmi2Slave", PYTHONFMU_RUNTIME, PYTHONFMU_INIT,
+                  "binaries/linux64", ("binaries/win64/",)),
+    # pythonfmu3 adds its C++ sources, which a host may take for buildable ones.
+    3: _Generator("pythonfmu3", "Fmi3Slave", PYTHONFMU3_RUNTIME, PYTHONFMU3_INIT,
+                  "binaries/x86_64-linux", ("binaries/x86_64-windows/", "sources/")),
+}
 
 
 def _import_fresh(module: str, folders: list[str], cwd: Path, what: str) -> dict[str, str]:
@@ -342,7 +451,7 @@ def _requirements(src: FmuSource, spec: SlaveSpec, used: set[Path]) -> str:
     BuildError for a package the slave imports that its ``SLAVE.requires`` omits."""
     sites = [Path(d).resolve() for d in _site_dirs()]
     imported = {f.relative_to(d).parts[0].split(".")[0] for f in used for d in sites
-                if f.is_relative_to(d)} - {"pythonfmu"}
+                if f.is_relative_to(d)} - {g.package for g in _GENERATORS.values()}
     missing = imported - spec.requires.keys()
     if missing:
         raise BuildError(f"{src.name}: its slave imports {sorted(missing)}, which "
@@ -371,19 +480,21 @@ def _requirement_summary(spec: SlaveSpec) -> str:
 
 
 def _lean(entries: dict[str, bytes], src: FmuSource, used: set[Path]) -> dict[str, bytes]:
-    """Only the modules the FMU runs: ours that its slave imports, pythonfmu's slave side."""
+    """Only the modules the FMU runs: ours that its slave imports, pythonfmu's (pythonfmu3's)
+    slave side."""
     ours = {pkg.name for pkg in src.packages}
+    gen = _GENERATORS[src.fmi]
     kept = {}
     for name, data in entries.items():
         parts = name.split("/")
         if len(parts) >= 3 and parts[0] == "resources" and name.endswith(".py"):
             if parts[1] in ours and ROOT.joinpath(*parts[1:]).resolve() not in used:
                 continue
-            if parts[1] == "pythonfmu" and (len(parts) > 3
-                                            or parts[2][:-3] not in PYTHONFMU_RUNTIME):
+            if parts[1] == gen.package and (len(parts) > 3
+                                            or parts[2][:-3] not in gen.runtime):
                 continue
         kept[name] = data
-    kept["resources/pythonfmu/__init__.py"] = PYTHONFMU_INIT
+    kept[f"resources/{gen.package}/__init__.py"] = gen.init
     return kept
 
 
@@ -403,7 +514,8 @@ def _prefix_imports(code: str, names: set[str], prefix: str, where: str) -> str:
     """``code`` with every absolute import of a package in ``names`` moved under ``prefix``.
 
     Raises BuildError for an ``import pkg`` without ``as`` (it would bind ``prefix``
-    instead of ``pkg``) and for a dynamic import of a bundled package.
+    instead of ``pkg``) and for a dynamic import of a bundled package (one whose target is
+    not a constant naming another package: pythonfmu3 imports numpy so).
     """
     tree = ast.parse(code)
     lines = code.splitlines(keepends=True)
@@ -420,7 +532,10 @@ def _prefix_imports(code: str, names: set[str], prefix: str, where: str) -> str:
                                      f"package: write 'from {alias.name} import ...'")
         elif (isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute | ast.Name)
               and getattr(node.func, "attr", getattr(node.func, "id", "")) in
-              ("import_module", "__import__")):
+              ("import_module", "__import__")
+              and not (node.args and isinstance(node.args[0], ast.Constant)
+                       and isinstance(node.args[0].value, str)
+                       and node.args[0].value.split(".")[0] not in names)):
             raise BuildError(f"{where}:{node.lineno}: a dynamic import cannot be bundled (its "
                              "target could not be moved under the FMU's private package)")
     for line, col, old, new in sorted(edits, reverse=True):
@@ -436,7 +551,7 @@ def _isolate(entries: dict[str, bytes], src: FmuSource, prefix: str) -> dict[str
     """The FMU's modules under ``prefix`` (:func:`bundle_name`), the slave module renamed
     after it."""
     script = src.script.stem
-    bundled = {pkg.name for pkg in src.packages} | {"pythonfmu"}
+    bundled = {pkg.name for pkg in src.packages} | {_GENERATORS[src.fmi].package}
     out = {}
     for name, data in entries.items():
         parts = name.split("/")
@@ -447,23 +562,29 @@ def _isolate(entries: dict[str, bytes], src: FmuSource, prefix: str) -> dict[str
         out[name] = data
     code = out.pop(f"resources/{script}.py").decode()
     module = f"{script}_{prefix.removeprefix('rovfmu_')}"
-    inner = f"resources/{prefix}/{script}.py"
-    if inner in out:
-        raise BuildError(f"{src.name}: {inner} is bundled twice")
-    out[inner] = _prefix_imports(code, bundled, prefix, script).encode()
-    out[f"resources/{module}.py"] = _slave_module(src, prefix, script, _slave_class(code, script))
+    cls = _slave_class(code, script, _GENERATORS[src.fmi].base)
+    if src.fmi == 3:
+        # pythonfmu3's binary imports the module once a process and finds the class by
+        # its `class X(Fmi3Slave):` line: the slave script itself, renamed.
+        out[f"resources/{module}.py"] = _prefix_imports(code, bundled, prefix, script).encode()
+    else:
+        inner = f"resources/{prefix}/{script}.py"
+        if inner in out:
+            raise BuildError(f"{src.name}: {inner} is bundled twice")
+        out[inner] = _prefix_imports(code, bundled, prefix, script).encode()
+        out[f"resources/{module}.py"] = _slave_module(src, prefix, script, cls)
     out["resources/slavemodule.txt"] = module.encode()
     out[f"resources/{prefix}/__init__.py"] = (
         f'"""{src.name}.fmu\'s own modules, under a name no other build shares."""\n').encode()
     return out
 
 
-def _slave_class(code: str, where: str) -> str:
-    """The name of the one top-level class of a slave script derived from Fmi2Slave."""
+def _slave_class(code: str, where: str, base: str = "Fmi2Slave") -> str:
+    """The name of the one top-level class of a slave script derived from ``base``."""
     found = [node.name for node in ast.parse(code).body if isinstance(node, ast.ClassDef)
-             and any(getattr(b, "id", getattr(b, "attr", "")) == "Fmi2Slave" for b in node.bases)]
+             and any(getattr(b, "id", getattr(b, "attr", "")) == base for b in node.bases)]
     if len(found) != 1:
-        raise BuildError(f"{where}: needs exactly one class derived from Fmi2Slave, found "
+        raise BuildError(f"{where}: needs exactly one class derived from {base}, found "
                          f"{found or 'none'}")
     return found[0]
 
@@ -541,9 +662,9 @@ def build_fmu(name: str, dest_dir: Path) -> Path:
 
     Returns the path of the ``.fmu`` file.
     """
-    from pythonfmu import FmuBuilder
-
     src = SOURCES[name]
+    gen = _GENERATORS[src.fmi]
+    FmuBuilder = importlib.import_module(gen.package).FmuBuilder
     dest_dir = Path(dest_dir)
     dest_dir.mkdir(parents=True, exist_ok=True)
     if str(ROOT) not in sys.path:
@@ -555,10 +676,13 @@ def build_fmu(name: str, dest_dir: Path) -> Path:
         # that one a SIGKILL leaves goes with it.
         saved, tempfile.tempdir = tempfile.tempdir, tmp
         try:
+            state = ({"canGetAndSetFMUstate": "true", "canSerializeFMUstate": "true"}
+                     if src.fmi == 2 else
+                     {"canGetAndSetFMUState": "true", "canSerializeFMUState": "true"})
             raw = FmuBuilder.build_FMU(
                 src.script, dest=Path(tmp), project_files=list(src.packages),
                 needsExecutionTool="true", canHandleVariableCommunicationStepSize="true",
-                canGetAndSetFMUstate="true", canSerializeFMUstate="true",
+                **state,
             )
         finally:
             tempfile.tempdir = saved
@@ -566,33 +690,36 @@ def build_fmu(name: str, dest_dir: Path) -> Path:
             entries = {
                 i.filename: z.read(i) for i in z.infolist()
                 if not i.is_dir() and "__pycache__" not in i.filename
-                and not i.filename.startswith("binaries/win64/")
+                and not i.filename.startswith(gen.dropped)
             }
         used = _runtime_files(src)
         bundle = bundle_name(src)
         entries = _isolate(_lean(entries, src, used), src, bundle)
         # pythonfmu's binary moves aside; the shim takes its name.
-        binary = f"binaries/linux64/{name}.so"
-        entries[f"binaries/linux64/{name}_pythonfmu.so"] = entries.pop(binary)
+        binary = f"{gen.binaries}/{name}.so"
+        entries[f"{gen.binaries}/{name}_pythonfmu.so"] = entries.pop(binary)
         shim = Path(tmp) / "shim.so"
-        compile_shim(name, shim)
+        compile_shim(name, shim, src.fmi)
         entries[binary] = shim.read_bytes()
-    root = _complete_model_description(entries.pop("modelDescription.xml"), src)
+    complete = _complete_model_description if src.fmi == 2 else _complete_model_description3
+    root = complete(entries.pop("modelDescription.xml"), src)
     spec: SlaveSpec = importlib.import_module(src.module).SLAVE
     entries[REQUIREMENTS_ENTRY] = _requirements(src, spec, used).encode()
     root.set("description", f"{root.get('description')}. {_requirement_summary(spec)}")
     entries[SOURCE_HASH_ENTRY] = (source_hash(src) + "\n").encode()
     entries[PYTHON_PATHS_ENTRY] = _site_paths().encode()
     _check_isolated(entries, src, bundle)
-    # The GUID names the content: hash everything with the GUID left blank.
-    root.set("guid", "")
+    # The GUID (FMI 3.0: the instantiation token) names the content: hash everything with
+    # it left blank.
+    key = "guid" if src.fmi == 2 else "instantiationToken"
+    root.set(key, "")
     h = hashlib.sha256(_serialize(root))
     for k in sorted(entries):
         h.update(k.encode())
         h.update(entries[k])
-    root.set("guid", "{" + str(uuid.uuid5(_GUID_NAMESPACE, h.hexdigest())) + "}")
+    root.set(key, "{" + str(uuid.uuid5(_GUID_NAMESPACE, h.hexdigest())) + "}")
     entries["modelDescription.xml"] = _serialize(root)
-    entries[GUID_ENTRY] = (root.get("guid") + "\n").encode()  # the shim checks a host's GUID
+    entries[GUID_ENTRY] = (root.get(key) + "\n").encode()  # the shim checks a host's GUID
     return publish(dest_dir / f"{name}.fmu",
                    zip_bytes(entries, lambda n: n.startswith("binaries/")))
 

@@ -28,6 +28,7 @@ from fmpy.fmi2 import (
 )
 from fmpy.model_description import ModelDescription
 
+from cosim import stopping
 from cosim.errors import ConfigError, FmuError, InterfaceError
 
 __all__ = [
@@ -388,6 +389,10 @@ class FmuInstance:
         try:
             fn()
         except Exception as exc:
+            # A stop signal raised inside the FMU's Python code (its slave's import, say)
+            # comes back as this call's failure: it is the interruption.
+            if stopping.received() is not None:
+                raise stopping.Interrupted(stopping.received()) from None
             # fmpy's text repeats the function's name: keep only what it adds.
             detail = str(exc).removeprefix(f"{what} failed with ").removeprefix(what).strip(" :")
             raise FmuError(self.failure(what, detail)) from None
@@ -407,7 +412,8 @@ class FmuInstance:
         """Terminate (if initialized), free the instance, remove the extraction folder.
 
         A failed ``fmi2Terminate`` does not stop the rest: it is added to :attr:`log`
-        and logged as a warning (the run's own outcome is already decided).
+        and logged as a warning, unless a stop signal came (the run's own outcome is
+        already decided).
         """
         slave, self._slave = self._slave, None
         try:
@@ -420,8 +426,11 @@ class FmuInstance:
                             slave.terminate()
                         except Exception as exc:  # fmpy raises plain Exceptions
                             self.log.append(f"[Error] fmi2Terminate failed: {exc}")
-                            _log.warning("%s (%s): fmi2Terminate failed: %s", self.name,
-                                         self.path.name, exc)
+                            # After a stop signal (which may have landed in the FMU's
+                            # Python) the interruption is the one thing to say.
+                            if stopping.received() is None:
+                                _log.warning("%s (%s): fmi2Terminate failed: %s", self.name,
+                                             self.path.name, exc)
                     slave.freeInstance()
         finally:
             shutil.rmtree(self._dir, ignore_errors=True)

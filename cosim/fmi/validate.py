@@ -1,4 +1,5 @@
-"""Compliance checks of an FMU: FMI 2.0 schema, fmpy's validation, a short simulation."""
+"""Compliance checks of an FMU: the FMI 2.0 or 3.0 schema, fmpy's validation, a short
+simulation."""
 
 from __future__ import annotations
 
@@ -25,11 +26,11 @@ class CheckReport:
         return not any(self.problems.values())
 
 
-def _schema_problems(xml: bytes) -> list[str]:
+def _schema_problems(xml: bytes, major: str) -> list[str]:
     import fmpy
     from lxml import etree
 
-    xsd = Path(fmpy.__file__).parent / "schema" / "fmi2" / "fmi2ModelDescription.xsd"
+    xsd = Path(fmpy.__file__).parent / "schema" / f"fmi{major}" / f"fmi{major}ModelDescription.xsd"
     schema = etree.XMLSchema(etree.parse(str(xsd)))
     try:
         doc = etree.fromstring(xml)
@@ -59,6 +60,17 @@ def _simulation_problems(path: Path) -> list[str]:
     return []
 
 
+def _fmi_major(xml: bytes) -> str | None:
+    """"2" or "3" from the model description's fmiVersion, None for anything else."""
+    from lxml import etree
+
+    try:
+        version = etree.fromstring(xml).get("fmiVersion", "")
+    except etree.XMLSyntaxError:
+        return "2"  # the schema check reports the XML itself
+    return version[0] if version in ("2.0", "3.0") else None
+
+
 def validate_fmu_file(path: Path) -> CheckReport:
     """Run every check on ``path``; never raises for a bad FMU, reports instead."""
     from fmpy.validation import validate_fmu
@@ -78,7 +90,11 @@ def validate_fmu_file(path: Path) -> CheckReport:
     except (OSError, KeyError, zipfile.BadZipFile) as exc:
         report.problems["archive"] = [f"cannot read modelDescription.xml: {exc}"]
         return report
-    report.problems["FMI 2.0 schema"] = _schema_problems(xml)
+    major = _fmi_major(xml)
+    if major is None:
+        report.problems["FMI version"] = ["modelDescription.xml declares no fmiVersion 2.0 or 3.0"]
+        return report
+    report.problems[f"FMI {major}.0 schema"] = _schema_problems(xml, major)
     try:
         report.problems["fmpy validation"] = list(validate_fmu(str(path)))
     except Exception as exc:  # fmpy raises on unreadable model descriptions

@@ -91,6 +91,12 @@ class _Discard:
         pass
 
 
+def _interrupted(status: RunStatus) -> None:
+    """A run a stop signal ended is the benchmark's interruption, not a driver's failure."""
+    if status is RunStatus.INTERRUPTED and stopping.received() is not None:
+        raise stopping.Interrupted(stopping.received())
+
+
 def _floor_master(reg_path: Path, plant_path: Path, n: int) -> float:
     cfg = RunConfig(task=Task.paper("step"), duration=n * 0.001)
     plan = check_run(reg_path, plant_path, cfg)
@@ -99,6 +105,7 @@ def _floor_master(reg_path: Path, plant_path: Path, n: int) -> float:
         t0 = time.perf_counter()
         stop = run_loop(reg, pl, w, cfg, _Discard(), None)
         wall = time.perf_counter() - t0
+    _interrupted(stop.status)
     if stop.status is not RunStatus.COMPLETED:
         raise DriverError(f"the floor run failed: {stop.reason}")
     return wall
@@ -178,6 +185,7 @@ def _master(reg_path: Path, plant_path: Path, n: int, out_dir: Path,
     res = run_cosimulation(reg_path, plant_path, cfg, csv_path=out_dir / "bench.csv",
                            progress=False)
     wall = time.perf_counter() - t0
+    _interrupted(res.info.status)
     if not res.completed:
         raise DriverError(f"the master's run failed: {res.info.stop_reason}")
     return wall
