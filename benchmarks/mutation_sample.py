@@ -49,8 +49,8 @@ MODULES: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
 }
 #: Lines (first, last) a file's mutants are drawn from, where a module is part of a file.
 LINES: dict[str, tuple[tuple[int, int], ...]] = {
-    "cosim/fmi/shim/fmu_shim.c": ((269, 536), (747, 797), (992, 1017)),
-    "paramspec/slave_support.py": ((298, 406),),
+    "cosim/fmi/shim/fmu_shim.c": ((244, 511), (723, 773), (972, 997)),
+    "paramspec/slave_support.py": ((288, 396),),
 }
 
 SWAPS = {"<": "<=", "<=": "<", ">": ">=", ">=": ">", "==": "!=", "!=": "==", "+": "-",

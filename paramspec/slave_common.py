@@ -14,10 +14,10 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from paramspec import fmu_state
+from paramspec import fmu_state, specs
 
-__all__ = ["REFERENCE", "check_state", "check_step", "restore_state", "running_python",
-           "state_from_bytes", "state_to_bytes", "take_state"]
+__all__ = ["REFERENCE", "check_state", "check_step", "params_from", "restore_state",
+           "running_python", "state_from_bytes", "state_to_bytes", "step_periods", "take_state"]
 
 
 def _add_build_site_packages() -> None:
@@ -184,3 +184,37 @@ def running_python() -> str:
     return (f"The FMU runs on Python {sys.version.split()[0]} at {sys.base_prefix}: install "
             "the package for it, or run the FMU on a Python that has it (in a host that is "
             "not Python, name its executable in the environment variable ROV_FMU_PYTHON)")
+
+
+def step_periods(slave, current_time: float, step_size: float, values: tuple[float, ...],
+                 describe: Callable[[tuple[float, ...]], str], call: str,
+                 init_call: str) -> int | str:
+    """How many periods T_delta of its law a regulator slave runs in a step of
+    ``step_size`` (s) from ``current_time`` (s) with the inputs ``values``, or why it
+    refuses the step (naming ``call``, the FMI function, and ``init_call``, the one that
+    ends initialization). The slave has ``_failed``, ``_initialized``, ``_step`` (the
+    last step size and its periods, so that a step size is checked once) and ``_law``."""
+    if slave._failed is not None:
+        return f"{call} refused: {slave._failed}"
+    if not slave._initialized:
+        return f"{call} called before {init_call}"
+    if step_size != slave._step[0]:
+        slave._step = (step_size, check_step(step_size, slave._law.params.T_delta))
+    n = slave._step[1]
+    if isinstance(n, str):
+        return n
+    if not all(map(math.isfinite, values)):
+        return f"non-finite input at t = {current_time!r} s: {describe(values)}"
+    return n
+
+
+def params_from(slave, params_cls: type) -> Any:
+    """Build and validate a ``params_cls`` from the slave's parameter attributes.
+
+    Raises :class:`paramspec.ParameterError` for the first invalid value.
+    """
+    params = params_cls(**{name: (bool(getattr(slave, name)) if spec.boolean
+                                  else getattr(slave, name))
+                           for name, (spec, _) in specs(params_cls).items()})
+    params.validate()
+    return params

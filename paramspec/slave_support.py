@@ -26,10 +26,12 @@ from paramspec.slave_common import (
     REFERENCE,
     check_state,
     check_step,
+    params_from,
     restore_state,
     running_python,
     state_from_bytes,
     state_to_bytes,
+    step_periods,
     take_state,
 )
 
@@ -84,18 +86,6 @@ def register_signals(slave: Fmi2Slave, signals: tuple[Signal, ...], getter) -> N
             var = kind(s.name, causality=Fmi2Causality.parameter,
                        variability=Fmi2Variability.fixed, description=s.description)
         slave.register_variable(var)
-
-
-def params_from(slave: Fmi2Slave, params_cls: type) -> Any:
-    """Build and validate a ``params_cls`` from the slave's parameter attributes.
-
-    Raises :class:`paramspec.ParameterError` for the first invalid value.
-    """
-    params = params_cls(**{name: (bool(getattr(slave, name)) if spec.boolean
-                                  else getattr(slave, name))
-                           for name, (spec, _) in specs(params_cls).items()})
-    params.validate()
-    return params
 
 
 class AccessTables:
@@ -468,21 +458,11 @@ def regulator_adapter(law_cls: type, spec: SlaveSpec):
         self._law.evaluate(*read_inputs(self))
 
     def do_step(self, current_time, step_size):
-        if self._failed is not None:
-            log_error(self, f"doStep refused: {self._failed}")
-            return False
-        if not self._initialized:
-            log_error(self, "doStep called before fmi2ExitInitializationMode")
-            return False
-        if step_size != self._step[0]:  # the check, once for each step size
-            self._step = (step_size, check_step(step_size, self._law.params.T_delta))
-        n = self._step[1]
+        values = read_inputs(self)
+        n = step_periods(self, current_time, step_size, values, describe, "doStep",
+                         "fmi2ExitInitializationMode")
         if isinstance(n, str):
             log_error(self, n)
-            return False
-        values = read_inputs(self)
-        if not all(map(math.isfinite, values)):
-            log_error(self, f"non-finite input at t = {current_time!r} s: {describe(values)}")
             return False
         law = self._law
         for _ in range(n):

@@ -21,10 +21,11 @@ from pythonfmu3 import Boolean, Float64, Fmi3Causality, Fmi3Status, Fmi3Variabil
 from paramspec import RovError, SlaveSpec, fmu_state, specs
 from paramspec.slave_common import (
     check_state,
-    check_step,
+    params_from,
     restore_state,
     state_from_bytes,
     state_to_bytes,
+    step_periods,
     take_state,
 )
 
@@ -157,11 +158,7 @@ def regulator_adapter3(law_cls: type, spec: SlaveSpec):
 
     def exit_initialization_mode(self):
         try:
-            values = {n: (bool(getattr(self, n)) if s.boolean else getattr(self, n))
-                      for n, (s, _) in specs(params_cls).items()}
-            params = params_cls(**values)
-            params.validate()
-            self._law = law_cls(params)
+            self._law = law_cls(params_from(self, params_cls))
         except RovError as exc:  # a bad parameter, or a law that cannot be built
             self._failed = str(exc)
             log_error(self, self._failed)
@@ -171,21 +168,11 @@ def regulator_adapter3(law_cls: type, spec: SlaveSpec):
         self._law.evaluate(*read_inputs(self))
 
     def do_step(self, current_time, step_size):
-        if self._failed is not None:
-            log_error(self, f"fmi3DoStep refused: {self._failed}")
-            return False
-        if not self._initialized:
-            log_error(self, "fmi3DoStep called before fmi3ExitInitializationMode")
-            return False
-        if step_size != self._step[0]:  # the check, once for each step size
-            self._step = (step_size, check_step(step_size, self._law.params.T_delta))
-        n = self._step[1]
+        values = read_inputs(self)
+        n = step_periods(self, current_time, step_size, values, describe, "fmi3DoStep",
+                         "fmi3ExitInitializationMode")
         if isinstance(n, str):
             log_error(self, n)
-            return False
-        values = read_inputs(self)
-        if not all(map(math.isfinite, values)):
-            log_error(self, f"non-finite input at t = {current_time!r} s: {describe(values)}")
             return False
         law = self._law
         for _ in range(n):

@@ -44,7 +44,7 @@ __all__ = [
 
 ROOT = Path(__file__).resolve().parents[2]
 SHIM_FOLDER = Path(__file__).resolve().parent / "shim"
-#: The shim's source for each FMI version (both include python_host.h and shim_states.h).
+#: The shim's source for each FMI version (both include python_host.h and shim_common.h).
 SHIM_SOURCES = {2: SHIM_FOLDER / "fmu_shim.c", 3: SHIM_FOLDER / "fmu_shim3.c"}
 #: Inside the archive: the build interpreter (version, prefix) and its site-packages
 #: folders, which the slave adds only when that interpreter is the one running it.
@@ -107,7 +107,7 @@ class FmuSource:
         """Every source file the FMU is built from, sorted."""
         # pyproject.toml: the version the model description states.
         out = [Path(__file__).resolve(), SHIM_SOURCES[self.fmi], SHIM_FOLDER / "python_host.h",
-               SHIM_FOLDER / "shim_states.h", ROOT / "pyproject.toml"]
+               SHIM_FOLDER / "shim_common.h", ROOT / "pyproject.toml"]
         for pkg in self.packages:
             out += [p for p in pkg.rglob("*.py") if "__pycache__" not in p.parts]
         return sorted(set(out))
@@ -184,6 +184,23 @@ def _default_experiment(spec: SlaveSpec) -> ET.Element:
     return ET.Element("DefaultExperiment", {k: f"{v:.16g}" for k, v in values.items()})
 
 
+def _add_units_and_experiment(root: ET.Element, used_units: set[str], spec: SlaveSpec,
+                              src: FmuSource) -> None:
+    """A ``UnitDefinitions`` block of ``used_units`` after ``CoSimulation`` and a
+    ``DefaultExperiment`` before ``ModelVariables``: their places in FMI 2.0 and 3.0 alike
+    (CoSimulation, UnitDefinitions, TypeDefinitions, LogCategories, DefaultExperiment, ...,
+    ModelVariables)."""
+    unknown = used_units - UNIT_BASES.keys()
+    if unknown:
+        raise BuildError(f"{src.name}: units without a definition: {sorted(unknown)}")
+    unit_defs = ET.Element("UnitDefinitions")
+    for name in sorted(used_units):
+        unit = ET.SubElement(unit_defs, "Unit", name=name)
+        ET.SubElement(unit, "BaseUnit", {k: str(v) for k, v in UNIT_BASES[name].items()})
+    root.insert(list(root).index(root.find("CoSimulation")) + 1, unit_defs)
+    root.insert(list(root).index(root.find("ModelVariables")), _default_experiment(spec))
+
+
 def _complete_model_description(xml: bytes, src: FmuSource) -> ET.Element:
     spec: SlaveSpec = importlib.import_module(src.module).SLAVE
     units, ranges = spec.units(), spec.ranges()
@@ -222,19 +239,7 @@ def _complete_model_description(xml: bytes, src: FmuSource) -> ET.Element:
             outputs.append(index)
         elif sv.get("causality") == "parameter":
             parameters.append(index)
-    unknown = used_units - UNIT_BASES.keys()
-    if unknown:
-        raise BuildError(f"{src.name}: units without a definition: {sorted(unknown)}")
-
-    unit_defs = ET.Element("UnitDefinitions")
-    for name in sorted(used_units):
-        unit = ET.SubElement(unit_defs, "Unit", name=name)
-        ET.SubElement(unit, "BaseUnit", {k: str(v) for k, v in UNIT_BASES[name].items()})
-    # FMI 2.0 order: CoSimulation, UnitDefinitions, TypeDefinitions, LogCategories, ...
-    cs_index = list(root).index(root.find("CoSimulation"))
-    root.insert(cs_index + 1, unit_defs)
-    # ... LogCategories, DefaultExperiment, VendorAnnotations, ModelVariables.
-    root.insert(list(root).index(variables), _default_experiment(spec))
+    _add_units_and_experiment(root, used_units, spec, src)
 
     structure = root.find("ModelStructure")
     for child in list(structure):
@@ -294,17 +299,7 @@ def _complete_model_description3(xml: bytes, src: FmuSource) -> ET.Element:
             outputs.append(vr)
         elif var.get("causality") == "parameter":
             parameters.append(vr)
-    unknown = used_units - UNIT_BASES.keys()
-    if unknown:
-        raise BuildError(f"{src.name}: units without a definition: {sorted(unknown)}")
-    unit_defs = ET.Element("UnitDefinitions")
-    for name in sorted(used_units):
-        unit = ET.SubElement(unit_defs, "Unit", name=name)
-        ET.SubElement(unit, "BaseUnit", {k: str(v) for k, v in UNIT_BASES[name].items()})
-    # FMI 3.0 order: CoSimulation, UnitDefinitions, TypeDefinitions, LogCategories,
-    # DefaultExperiment, ModelVariables, ModelStructure.
-    root.insert(list(root).index(root.find("CoSimulation")) + 1, unit_defs)
-    root.insert(list(root).index(variables), _default_experiment(spec))
+    _add_units_and_experiment(root, used_units, spec, src)
     structure = root.find("ModelStructure")
     for child in list(structure):
         structure.remove(child)

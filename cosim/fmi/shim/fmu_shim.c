@@ -31,9 +31,10 @@
 #include "python_host.h"
 
 #include "fmi2Functions.h"
-#include "shim_states.h"
+#include "shim_common.h"
 
 typedef struct Wrap {
+    LiveLink link; /* first: the live list (shim_common.h) */
     fmi2Component inner;
     fmi2CallbackFunctions host;
     fmi2CallbackFunctions mine;
@@ -51,7 +52,6 @@ typedef struct Wrap {
     char guid[64];    /* the GUID it was instantiated with (an FMU state carries it) */
     struct Fast *fast; /* the fast path, NULL when the slave offers none */
     ShimState *states; /* the FMU states it gave out that the host has not freed */
-    struct Wrap *next_live;
 } Wrap;
 
 /* FMI 2.0's co-simulation states as the calls that move between them see them: after
@@ -63,33 +63,6 @@ static const char *const PHASE_NAMES[PHASES] = {
     "in initialization mode (fmi2ExitInitializationMode ends it)",
     "initialized (stepping)", "terminated (fmi2Reset or fmi2FreeInstance, or read its values)"};
 
-/* Every live instance: a freed or foreign pointer is refused, never dereferenced. */
-static Wrap *live;
-static pthread_mutex_t live_lock = PTHREAD_MUTEX_INITIALIZER;
-
-static int is_live(const void *c)
-{
-    pthread_mutex_lock(&live_lock);
-    Wrap *w = live;
-    while (w != NULL && (const void *)w != c)
-        w = w->next_live;
-    pthread_mutex_unlock(&live_lock);
-    return w != NULL;
-}
-
-/* Unlink c from the live list; 0 if it was not there. */
-static int unlink_live(const void *c)
-{
-    pthread_mutex_lock(&live_lock);
-    Wrap **p = &live;
-    while (*p != NULL && (const void *)*p != c)
-        p = &(*p)->next_live;
-    Wrap *w = *p;
-    if (w != NULL)
-        *p = w->next_live;
-    pthread_mutex_unlock(&live_lock);
-    return w != NULL;
-}
 
 /* Every FMI 2.0 co-simulation function, for the X-macro below. */
 #define FMI2_FUNCTIONS(X)                                                                  \
@@ -607,10 +580,7 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid,
         return NULL;
     }
     w->fast = fast_claim(w);
-    pthread_mutex_lock(&live_lock);
-    w->next_live = live;
-    live = w;
-    pthread_mutex_unlock(&live_lock);
+    add_live(w);
     if (loggingOn)
         say(w, fmi2OK, "running on %s; %s", python_used, fast_text(w));
     return w;
@@ -810,7 +780,7 @@ FORWARD_LIVE(fmi2SetString, (fmi2Component c, const fmi2ValueReference vr[], siz
  * state brings back with it. Serialized as a header (a magic naming the format, the FMU's
  * GUID, the clock) before the slave's document, data only (paramspec/fmu_state.py): a
  * state travels as a file, so reading one checks all of it and never runs code. Each
- * instance keeps the states it gave out (shim_states.h). */
+ * instance keeps the states it gave out (shim_common.h). */
 
 typedef struct {
     char magic[8];
@@ -997,16 +967,9 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean noSet
 {
     GUARD(c)
     IN_PHASE("fmi2DoStep", PHASE_STEPPING)
-    /* The step must start where the last one ended (where the experiment starts), within
-     * a relative 1e-9: a master that sums its steps stays far inside that. */
-    if (!isfinite(t) || (w->have_time && fabs(t - w->next_time) >
-                                             1e-9 * fmax(fabs(w->next_time), fabs(h)))) {
-        if (!isfinite(t))
-            say(w, fmi2Error, "fmi2DoStep refused: currentCommunicationPoint %g s is not "
-                              "finite", t);
-        else
-            say(w, fmi2Error, "fmi2DoStep refused: currentCommunicationPoint %.17g s is not "
-                              "where the last step ended, %.17g s", t, w->next_time);
+    char why[160];
+    if (step_refused(w->have_time, w->next_time, t, h, why, sizeof why)) {
+        say(w, fmi2Error, "fmi2DoStep refused: %s", why);
         return fmi2Error;
     }
     Fast *f = w->fast;

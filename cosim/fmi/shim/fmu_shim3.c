@@ -24,9 +24,10 @@
 #include "python_host.h"
 
 #include "fmi3Functions.h"
-#include "shim_states.h"
+#include "shim_common.h"
 
 typedef struct Wrap3 {
+    LiveLink link; /* first: the live list (shim_common.h) */
     fmi3Instance inner;
     fmi3InstanceEnvironment host_env;
     fmi3LogMessageCallback host_log;
@@ -40,7 +41,6 @@ typedef struct Wrap3 {
     char module[256]; /* the slave module (slavemodule.txt) */
     char token[64];   /* the instantiation token (an FMU state carries it) */
     ShimState *states; /* the FMU states it gave out that the host has not freed */
-    struct Wrap3 *next_live;
 } Wrap3;
 
 /* FMI 3.0's co-simulation states without event mode, as the calls that move between them
@@ -51,32 +51,6 @@ static const char *const PHASE_NAMES[PHASES] = {
     "in initialization mode (fmi3ExitInitializationMode ends it)",
     "in step mode", "terminated (fmi3Reset or fmi3FreeInstance, or read its values)"};
 
-/* Every live instance: a freed or foreign pointer is refused, never dereferenced. */
-static Wrap3 *live;
-static pthread_mutex_t live_lock = PTHREAD_MUTEX_INITIALIZER;
-
-static int is_live(const void *c)
-{
-    pthread_mutex_lock(&live_lock);
-    Wrap3 *w = live;
-    while (w != NULL && (const void *)w != c)
-        w = w->next_live;
-    pthread_mutex_unlock(&live_lock);
-    return w != NULL;
-}
-
-static int unlink_live(const void *c)
-{
-    pthread_mutex_lock(&live_lock);
-    Wrap3 **p = &live;
-    while (*p != NULL && (const void *)*p != c)
-        p = &(*p)->next_live;
-    Wrap3 *w = *p;
-    if (w != NULL)
-        *p = w->next_live;
-    pthread_mutex_unlock(&live_lock);
-    return w != NULL;
-}
 
 /* The inner binary's functions the shim forwards to. */
 #define FMI3_FORWARDED(X)                                                                  \
@@ -253,10 +227,7 @@ fmi3Instance fmi3InstantiateCoSimulation(
         release_inner();
         return NULL;
     }
-    pthread_mutex_lock(&live_lock);
-    w->next_live = live;
-    live = w;
-    pthread_mutex_unlock(&live_lock);
+    add_live(w);
     if (loggingOn)
         say(w, fmi3OK, "running on %s", python_used);
     return w;
@@ -398,16 +369,9 @@ fmi3Status fmi3DoStep(fmi3Instance c, fmi3Float64 t, fmi3Float64 h, fmi3Boolean 
 {
     GUARD(c)
     IN_PHASE("fmi3DoStep", PHASE_STEPPING)
-    /* The step must start where the last one ended (where the experiment starts), within
-     * a relative 1e-9: a master that sums its steps stays far inside that. */
-    if (!isfinite(t) || (w->have_time && fabs(t - w->next_time) >
-                                             1e-9 * fmax(fabs(w->next_time), fabs(h)))) {
-        if (!isfinite(t))
-            say(w, fmi3Error, "fmi3DoStep refused: currentCommunicationPoint %g s is not "
-                              "finite", t);
-        else
-            say(w, fmi3Error, "fmi3DoStep refused: currentCommunicationPoint %.17g s is not "
-                              "where the last step ended, %.17g s", t, w->next_time);
+    char why[160];
+    if (step_refused(w->have_time, w->next_time, t, h, why, sizeof why)) {
+        say(w, fmi3Error, "fmi3DoStep refused: %s", why);
         return fmi3Error;
     }
     fmi3Boolean event = fmi3False, stop = fmi3False, early = fmi3False;
@@ -433,7 +397,7 @@ fmi3Status fmi3DoStep(fmi3Instance c, fmi3Float64 t, fmi3Float64 h, fmi3Boolean 
  * brings back with it; serialized as a header (a magic naming the format, the FMU's
  * instantiation token, the clock) before the slave's document, data only
  * (paramspec/fmu_state.py): a state travels as a file, so reading one checks all of it
- * and never runs code. Each instance keeps the states it gave out (shim_states.h). */
+ * and never runs code. Each instance keeps the states it gave out (shim_common.h). */
 typedef struct {
     char magic[8];
     char token[64]; /* NUL-padded */
