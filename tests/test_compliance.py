@@ -13,6 +13,7 @@ import pytest
 from fmpy import read_model_description
 
 from cosim.fmi.build import (
+    FMI3_NAMES,
     FMU_NAMES,
     ROOT,
     SOURCE_HASH_ENTRY,
@@ -24,13 +25,15 @@ from cosim.fmi.build import (
 from cosim.fmi.validate import validate_fmu_file
 
 FMUS = list(FMU_NAMES)
+#: The FMI 2.0 FMUs and the FMI 3.0 one.
+EVERY_FMU = [*FMU_NAMES, *FMI3_NAMES]
 
 
-@pytest.mark.parametrize("name", FMUS)
+@pytest.mark.parametrize("name", EVERY_FMU)
 def test_schema_fmpy_validation_and_a_short_run(fmu_dir, name):
     report = validate_fmu_file(fmu_dir / f"{name}.fmu")
     assert report.passed, report.problems
-    assert set(report.problems) == {"FMI 2.0 schema", "fmpy validation",
+    assert set(report.problems) == {f"FMI {SOURCES[name].fmi}.0 schema", "fmpy validation",
                                     "fmpy simulate_fmu (50 ms)"}
 
 
@@ -60,7 +63,14 @@ BUNDLES = {
     "InverseDynamics": {"regulator", "plant", "paramspec"},
     "RovPlant": {"plant", "paramspec"},
     "Task": {"task", "paramspec"},
+    "Regulator3": {"regulator", "paramspec"},
 }
+#: The generator's package each FMU bundles, and the modules of it the FMU runs.
+GENERATOR = {2: ("pythonfmu", ("__init__", "_version", "default_experiment", "enums",
+                               "fmi2slave", "logmsg", "variables")),
+             3: ("pythonfmu3", ("__init__", "_version", "cosimulation", "default_experiment",
+                                "enums", "fmi3slave", "logmsg", "modelexchange", "unit",
+                                "variable_types", "variables"))}
 
 
 def _modules(fmu: Path) -> tuple[str, set[str]]:
@@ -74,12 +84,12 @@ def _modules(fmu: Path) -> tuple[str, set[str]]:
                     if n.startswith(f"resources/{bundle}/") and n.endswith(".py")}
 
 
-@pytest.mark.parametrize("name", FMUS)
+@pytest.mark.parametrize("name", EVERY_FMU)
 def test_each_fmu_bundles_only_its_own_packages(fmu_dir, name):
     bundle, modules = _modules(fmu_dir / f"{name}.fmu")
     assert bundle == bundle_name(SOURCES[name]) and bundle.startswith("rovfmu_")
     packages = {m.split("/")[0] for m in modules if "/" in m}
-    assert packages == BUNDLES[name] | {"pythonfmu"}
+    assert packages == BUNDLES[name] | {GENERATOR[SOURCES[name].fmi][0]}
     assert "cosim" not in packages  # the master, the CLI, fmpy's side: never in an FMU
 
 
@@ -87,30 +97,31 @@ def test_each_fmu_has_its_own_module_names(fmu_dir):
     """Two FMUs never share a module name: not even Regulator and PidRegulator, built
     from the same packages (Python keeps one module per name in a process)."""
     names = {}
-    for name in FMUS:
+    for name in EVERY_FMU:
         with zipfile.ZipFile(fmu_dir / f"{name}.fmu") as z:
             names[name] = (_modules(fmu_dir / f"{name}.fmu")[0],
                            z.read("resources/slavemodule.txt").decode().strip())
-    assert len({b for b, _ in names.values()}) == len({m for _, m in names.values()}) == len(FMUS)
+    assert (len({b for b, _ in names.values()}) == len({m for _, m in names.values()})
+            == len(EVERY_FMU))
     for name, (bundle, module) in names.items():
         assert module == f"{SOURCES[name].script.stem}_{bundle.removeprefix('rovfmu_')}"
 
 
-@pytest.mark.parametrize("name", FMUS)
+@pytest.mark.parametrize("name", EVERY_FMU)
 def test_each_fmu_ships_only_the_modules_it_runs(fmu_dir, name):
-    """pythonfmu's builder, CSV builder, deploy and command line, and our modules the
-    slave never imports (the other regulators' adapters, say), stay out."""
+    """pythonfmu's (pythonfmu3's) builder, CSV builder, deploy and command line, and our
+    modules the slave never imports (the other regulators' adapters, say), stay out."""
     _, modules = _modules(fmu_dir / f"{name}.fmu")
-    assert {m for m in modules if m.startswith("pythonfmu/")} == {
-        f"pythonfmu/{m}.py" for m in ("__init__", "_version", "default_experiment",
-                                      "enums", "fmi2slave", "logmsg", "variables")}
+    package, runtime = GENERATOR[SOURCES[name].fmi]
+    assert {m for m in modules if m.startswith(f"{package}/")} == {
+        f"{package}/{m}.py" for m in runtime}
     with zipfile.ZipFile(fmu_dir / f"{name}.fmu") as z:
         module = z.read("resources/slavemodule.txt").decode().strip()
         assert f"resources/{module}.py" in z.namelist()
     ours = {m for m in modules if m.split("/")[0] in BUNDLES[name]}
     for other in SOURCES.values():  # no slave script in a package: the top-level one runs
         assert other.script.relative_to(ROOT).as_posix() not in ours
-    if name == "Regulator":
+    if name in ("Regulator", "Regulator3"):
         assert "regulator/inverse.py" not in ours and "regulator/pid.py" not in ours
 
 
