@@ -16,7 +16,8 @@ ROOT = Path(__file__).resolve().parent.parent
 BLOCK = re.compile(r"<!-- tested: ([\w-]+) -->\s*```(\w+)\n(.*?)```", re.S)
 OUTPUT = re.compile(r"<!-- output: ([\w-]+) -->\s*```text\n(.*?)```", re.S)
 #: The pages that hold snippets, and which.
-PAGES = {"README.md": {"fmpy"}, "docs/interop.md": {"libcosimpy", "ecospy", "c-host"},
+PAGES = {"README.md": {"fmpy"},
+         "docs/interop.md": {"libcosimpy", "ecospy", "c-host", "fmpy-fmi3"},
          "docs/campaigns.md": {"campaign"}}
 TEXTS = {page: (ROOT / page).read_text() for page in PAGES}
 SNIPPETS = {m.group(1): (m.group(2), m.group(3)) for text in TEXTS.values()
@@ -77,6 +78,18 @@ def test_snippet_runs(workdir, name):
         with sqlite3.connect(workdir / "results/campaigns/small/results.sqlite") as db:
             status = [r[0] for r in db.execute("SELECT status FROM runs")]
         assert status == ["completed"] * 12
+        return
+    if name == "fmpy-fmi3":
+        # At t = 0 the law's output is its proportional part, u = k e: 24.8 1/m x 10 mm;
+        # the FMI 2.0 Regulator ends the second where the FMI 3.0 one does.
+        from fmpy import simulate_fmu
+
+        first, last = (float(x) for x in re.findall(r": (\S+?)(?:,|$)", out.stdout.strip()))
+        assert first == round(24.8 * 0.01, 4)
+        two = simulate_fmu(str(workdir / "fmus" / "Regulator.fmu"), stop_time=1.0,
+                           step_size=0.001, output_interval=0.001,
+                           start_values={"y_g": -9.99, "y": -10.0})
+        assert last == round(float(two["u"][-1]), 4)
         return
     depths = [float(line.split(":")[1].split()[0]) for line in out.stdout.strip().splitlines()]
     if name == "fmpy":
