@@ -66,10 +66,13 @@ def _register_signals(slave, spec: SlaveSpec) -> None:
                 extra["variability"] = Fmi3Variability.discrete
             var = kind(s.name, causality=Fmi3Causality.output, description=s.description,
                        getter=(lambda n=s.name: getattr(slave._law, n)), **extra)
-        else:
+        elif s.causality == "input":
             setattr(slave, s.name, _ZERO[kind])
             var = kind(s.name, causality=Fmi3Causality.input, description=s.description,
                        **extra)
+        else:  # a fixed signal: none of the regulator's so far
+            raise ValueError(f"{s.name}: the FMI 3.0 shell takes inputs and outputs only, "
+                             f"not a {s.causality}")
         slave.register_variable(var)
 
 

@@ -51,7 +51,6 @@ static const char *const PHASE_NAMES[PHASES] = {
     "in initialization mode (fmi3ExitInitializationMode ends it)",
     "in step mode", "terminated (fmi3Reset or fmi3FreeInstance, or read its values)"};
 
-
 /* The inner binary's functions the shim forwards to. */
 #define FMI3_FORWARDED(X)                                                                  \
     X(fmi3InstantiateCoSimulation) X(fmi3FreeInstance) X(fmi3SetDebugLogging)              \
