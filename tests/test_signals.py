@@ -101,7 +101,9 @@ def test_compare_ends_128_plus_n_with_one_error_line(tmp_path, fmu_dir):
 
 
 def test_bench_ends_128_plus_n_with_one_error_line(tmp_path, fmu_dir):
-    """Before: exit 2. The signal lands in the measurement (a second of steps a driver)."""
+    """The signal lands in the floor-master driver (its FMUs' instantiation or its C
+    loop, which ends the run as interrupted): the bench's interruption, not a failed
+    driver (exit 2) nor an FMU that cannot run (exit 1)."""
     scratch = tmp_path / "tmp"
     scratch.mkdir()
     proc = subprocess.Popen([sys.executable, "-m", "cosim", "bench", "--steps", "100000",
@@ -109,7 +111,8 @@ def test_bench_ends_128_plus_n_with_one_error_line(tmp_path, fmu_dir):
                              "--fmu-dir", str(fmu_dir)], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True,
                             env={**os.environ, "TMPDIR": str(scratch)})
-    time.sleep(3.0)
+    _wait_for(proc, "floor-min", 60)  # the driver before floor-master has its number
+    time.sleep(0.7)  # floor-master instantiated (0.2 s here), in its 1 s loop
     proc.send_signal(signal.SIGTERM)
     _, rest = proc.communicate(timeout=hang_guard(3))
     assert proc.returncode == 143, rest

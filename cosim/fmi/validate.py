@@ -61,7 +61,8 @@ def _simulation_problems(path: Path) -> list[str]:
 
 
 def _fmi_major(xml: bytes) -> str | None:
-    """"2" or "3" from the model description's fmiVersion, None for anything else."""
+    """The major FMI version the model description declares, "2" or "3"; None for any
+    other."""
     from lxml import etree
 
     try:

@@ -44,6 +44,7 @@ import time
 from collections.abc import Callable, Iterator
 from contextlib import ExitStack, contextmanager
 from pathlib import Path
+from typing import Any
 
 from cosim import stopping
 from cosim.config import RunConfig
@@ -91,10 +92,16 @@ class _Discard:
         pass
 
 
-def _interrupted(status: RunStatus) -> None:
-    """A run a stop signal ended is the benchmark's interruption, not a driver's failure."""
-    if status is RunStatus.INTERRUPTED and stopping.received() is not None:
-        raise stopping.Interrupted(stopping.received())
+def _measured(job: Callable[[], Any]) -> Any:
+    """``job()``; a failure after a stop signal came is the benchmark's interruption: the
+    drivers run their FMUs with the signal live, so it may land in an FMU's Python code,
+    which then fails its call."""
+    try:
+        return job()
+    except RovError:
+        if stopping.received() is not None:
+            raise stopping.Interrupted(stopping.received()) from None
+        raise
 
 
 def _floor_master(reg_path: Path, plant_path: Path, n: int) -> float:
@@ -105,7 +112,6 @@ def _floor_master(reg_path: Path, plant_path: Path, n: int) -> float:
         t0 = time.perf_counter()
         stop = run_loop(reg, pl, w, cfg, _Discard(), None)
         wall = time.perf_counter() - t0
-    _interrupted(stop.status)
     if stop.status is not RunStatus.COMPLETED:
         raise DriverError(f"the floor run failed: {stop.reason}")
     return wall
@@ -185,7 +191,6 @@ def _master(reg_path: Path, plant_path: Path, n: int, out_dir: Path,
     res = run_cosimulation(reg_path, plant_path, cfg, csv_path=out_dir / "bench.csv",
                            progress=False)
     wall = time.perf_counter() - t0
-    _interrupted(res.info.status)
     if not res.completed:
         raise DriverError(f"the master's run failed: {res.info.stop_reason}")
     return wall
@@ -343,7 +348,7 @@ def run_benchmark(reg_path: Path, plant_path: Path, *, steps: int = 100_000, rep
         for r in range(repeats):
             for d in drivers:
                 try:
-                    runs[d].append(jobs[d]())
+                    runs[d].append(_measured(jobs[d]))
                 except (ImportError, OSError) as exc:
                     raise DriverError(f"driver {d} cannot run here: {exc}; leave it out with "
                                       "--drivers") from None
@@ -352,7 +357,7 @@ def run_benchmark(reg_path: Path, plant_path: Path, *, steps: int = 100_000, rep
                     report(f"  repetition {r + 1}/{repeats}: {d:<13} {us_step:8.2f} us/step")
             for kind, job in starts_of.items():
                 try:
-                    starts[kind].append(job(r))
+                    starts[kind].append(_measured(lambda job=job, r=r: job(r)))
                 except startup.StartupError as exc:
                     raise DriverError(str(exc)) from None
                 if report is not None:
