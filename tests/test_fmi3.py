@@ -78,8 +78,8 @@ def test_equal_to_the_fmi2_regulator_step_for_step_against_rovplant(regulator_fm
             r2.doStep(t, dt)
             event, stop, early, last = r3.doStep(t, dt)
             assert not (event or stop or early) and last == pytest.approx(t + dt, abs=1e-12)
-        assert saturated > 500  # the descent saturated the thruster (measured 2446 steps)
-        assert abs(y_g - plant.getReal([pv["y"]])[0]) < 0.05  # settled at the new depth
+        assert saturated > 500  # the descent saturated the thruster (measured 5690 steps)
+        assert abs(y_g - plant.getReal([pv["y"]])[0]) < 0.05  # in the 2 % band (measured 2.0 cm)
 
 
 def test_a_model_description_with_fmi3_structure(regulator3_fmu):
