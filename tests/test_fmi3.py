@@ -397,3 +397,20 @@ def test_a_pointer_that_is_not_a_state_given_out_is_refused(regulator3_fmu, tmp_
         slave.freeFMUState(again)
     finally:
         slave.freeInstance()
+
+
+@pytest.mark.parametrize("categories", [["logAll"], ["logStatusWarning"]])
+def test_a_category_list_does_not_hide_an_error(regulator3_fmu, tmp_path, categories):
+    """pythonfmu3's binary drops the messages a category list leaves out, errors too: the
+    shim has it log every one, so a bad parameter is still fmi3Error with its message."""
+    messages: list = []
+    slave = _instance(regulator3_fmu, tmp_path / "x", messages)
+    vr = {v.name: v.valueReference
+          for v in read_model_description(str(regulator3_fmu)).modelVariables}
+    try:
+        slave.setDebugLogging(True, categories)
+        slave.enterInitializationMode()
+        slave.setFloat64([vr["k"]], [-1.0])
+        _fails(slave.exitInitializationMode, messages, "k = -1.0 1/m is invalid")
+    finally:
+        slave.freeInstance()

@@ -179,3 +179,35 @@ def test_reset_returns_to_the_instantiated_state(regulator_fmu):
                 [law.u, law.e_i, law.chi_i], abs=1e-12), k
             s.doStep(k * 0.001, 0.001)
             law.advance()
+
+
+@pytest.mark.parametrize("categories", [["logAll"], ["logStatusWarning"]])
+def test_a_category_list_does_not_hide_an_error(regulator_fmu, tmp_path, categories):
+    """A host that asks for some log categories only still gets fmi2Error and the message
+    for a bad parameter (pythonfmu's binary drops the messages a category list leaves
+    out, errors too: the call answered fmi2OK)."""
+    from fmpy import extract
+    from fmpy.fmi2 import FMU2Slave, defaultCallbacks, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
+
+    md = read_model_description(str(regulator_fmu))
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    messages = []
+    logger = fmi2CallbackLoggerTYPE(lambda env, name, status, category, message:
+                                    messages.append((status, message.decode())))
+    slave = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(regulator_fmu), str(tmp_path)),
+                      modelIdentifier="Regulator", instanceName="r")
+    slave.instantiate(callbacks=fmi2CallbackFunctions(
+        logger=logger, allocateMemory=defaultCallbacks.allocateMemory,
+        freeMemory=defaultCallbacks.freeMemory, stepFinished=defaultCallbacks.stepFinished,
+        componentEnvironment=None))
+    try:
+        slave.setDebugLogging(True, categories)
+        slave.setupExperiment(startTime=0.0)
+        slave.enterInitializationMode()
+        slave.setReal([vr["k"]], [-1.0])
+        with pytest.raises(FMICallException, match="status 3"):
+            slave.exitInitializationMode()
+        assert [m for s, m in messages if s == 3] == [
+            "parameter k = -1.0 1/m is invalid: valid is (0, inf) (finite)"], messages
+    finally:
+        slave.freeInstance()

@@ -20,9 +20,10 @@
  *    (that is how the Python adapters report bad parameters, bad inputs and calls out
  *    of order), and refuses further calls after an fmi2Fatal instead of crashing;
  *  - always passes warnings and errors to the host's logger: pythonfmu's binary drops
- *    every message, errors included, unless debug logging is on, so the inner instance
- *    runs with logging on and this shim applies the host's loggingOn to OK-level
- *    messages only; a message without a category gets its status's (logStatusError...).
+ *    every message, errors included, unless debug logging is on (and every message of a
+ *    category a host's list leaves out), so the inner instance runs with logging on for
+ *    every category and this shim applies the host's loggingOn to OK-level messages
+ *    only; a message without a category gets its status's (logStatusError...).
  *
  * Configuration is compiled in: SHIM_LIBPYTHON and SHIM_PYTHONHOME (the build interpreter),
  * SHIM_SONAMES (the libpythons to look for, ':'-separated), SHIM_INNER.
@@ -647,8 +648,11 @@ fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t n, const 
 {
     GUARD(c)
     SYNC
+    (void)n, (void)cats;
     w->host_logging = on;
-    return from_inner(w, p_fmi2SetDebugLogging(w->inner, fmi2True, n, cats));
+    /* pythonfmu's binary logs every category: it drops what a category list leaves out,
+     * errors too, and the shim needs every error to answer fmi2Error. */
+    return from_inner(w, p_fmi2SetDebugLogging(w->inner, fmi2True, 0, NULL));
 }
 fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean tolDef, fmi2Real tol, fmi2Real start,
                                fmi2Boolean stopDef, fmi2Real stop)
