@@ -29,7 +29,7 @@ def _add_build_site_packages() -> None:
     what a Python host already provides.
     """
     # The folder the top-level package sits in: the FMU's resources/ (in an FMU this
-    # module is <bundle>.paramspec.slave_support).
+    # module is <bundle>.paramspec.slave_common).
     listing = Path(__file__).resolve().parents[__name__.count(".")] / "python_paths.txt"
     if not listing.is_file():
         return
@@ -40,9 +40,6 @@ def _add_build_site_packages() -> None:
     for line in folders if same else ():
         if line and line not in sys.path:
             sys.path.append(line)
-
-
-_add_build_site_packages()
 
 
 _add_build_site_packages()
