@@ -17,8 +17,8 @@ import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
 
-__all__ = ["STOP_SIGNALS", "Interrupted", "deferred", "die_with_parent", "install", "live",
-           "received", "reset", "signal_name"]
+__all__ = ["STOP_SIGNALS", "Interrupted", "deferred", "die_with_parent", "install",
+           "interruption_of", "live", "received", "reset", "signal_name"]
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 
@@ -103,6 +103,20 @@ def live() -> Iterator[None]:
         yield
     finally:
         _State.live -= 1
+
+
+@contextmanager
+def interruption_of(*errors: type[BaseException]) -> Iterator[None]:
+    """Within: an error of the kinds ``errors`` after a stop signal came is raised as the
+    :class:`Interrupted` it is. A signal that lands in an FMU's Python code reaches the
+    host as a failed FMI call (pythonfmu makes the exception a status), and from there as
+    whatever error that failure makes."""
+    try:
+        yield
+    except errors:
+        if _State.received is not None:
+            raise Interrupted(_State.received) from None
+        raise
 
 
 def install() -> None:

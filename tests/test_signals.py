@@ -184,6 +184,26 @@ def test_outside_a_deferred_block_a_signal_raises_at_once():
         stopping.reset()
 
 
+
+def test_an_error_after_a_signal_is_the_interruption_only_then():
+    """interruption_of: the kinds named, once a signal came, become Interrupted; without
+    a signal, or another kind, the error stays what it is."""
+    from cosim import stopping
+
+    try:
+        with pytest.raises(ValueError), stopping.interruption_of(ValueError):
+            raise ValueError("no signal yet")
+        with stopping.deferred():
+            stopping._handler(signal.SIGHUP, None)  # recorded
+            with pytest.raises(KeyError), stopping.interruption_of(ValueError):
+                raise KeyError("another kind")
+            with pytest.raises(stopping.Interrupted) as caught, \
+                    stopping.interruption_of(ValueError):
+                raise ValueError("after the signal")
+        assert caught.value.exit_code == 128 + signal.SIGHUP
+    finally:
+        stopping.reset()
+
 _SIGNAL_IN_THE_IMPORT = """
 import os, signal, sys
 from cosim import stopping

@@ -387,12 +387,11 @@ class FmuInstance:
 
     def _call(self, fn, what: str) -> None:
         try:
-            fn()
-        except Exception as exc:
             # A stop signal raised inside the FMU's Python code (its slave's import, say)
             # comes back as this call's failure: it is the interruption.
-            if stopping.received() is not None:
-                raise stopping.Interrupted(stopping.received()) from None
+            with stopping.interruption_of(Exception):
+                fn()
+        except Exception as exc:
             # fmpy's text repeats the function's name: keep only what it adds.
             detail = str(exc).removeprefix(f"{what} failed with ").removeprefix(what).strip(" :")
             raise FmuError(self.failure(what, detail)) from None

@@ -18,7 +18,7 @@ from __future__ import annotations
 import ctypes
 import math
 import time
-from contextlib import ExitStack, contextmanager, nullcontext
+from contextlib import ExitStack, nullcontext
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -262,7 +262,7 @@ def run_cosimulation(
     with stopping.deferred(), ExitStack() as stack:
         # Instantiated and initialized with the stop signals live (a long initialization,
         # a dynamic tether settling, ends at once); stepped with them deferred.
-        with stopping.live(), _stop_is_interruption():
+        with stopping.live(), stopping.interruption_of(FmuError):
             if pool is None:
                 reg = stack.enter_context(FmuInstance(regulator_fmu, "regulator",
                                                       plan.regulator_md))
@@ -326,18 +326,6 @@ def _csv_holdings(path: Path | None) -> tuple[int | None, float | None]:
         return csv_holdings(path)
     except OSError:
         return None, None
-
-
-@contextmanager
-def _stop_is_interruption():
-    """A stop signal that lands in an FMU's Python code reaches the host as an FMU error
-    (pythonfmu makes the exception a status): raise it as the interruption it is."""
-    try:
-        yield
-    except FmuError:
-        if stopping.received() is not None:
-            raise stopping.Interrupted(stopping.received()) from None
-        raise
 
 
 def _energy(pl: FmuInstance) -> float | None:

@@ -44,7 +44,6 @@ import time
 from collections.abc import Callable, Iterator
 from contextlib import ExitStack, contextmanager
 from pathlib import Path
-from typing import Any
 
 from cosim import stopping
 from cosim.config import RunConfig
@@ -90,18 +89,6 @@ class _Discard:
 
     def flush(self, rows, y_g, y, sat, u) -> None:
         pass
-
-
-def _measured(job: Callable[[], Any]) -> Any:
-    """``job()``; a failure after a stop signal came is the benchmark's interruption: the
-    drivers run their FMUs with the signal live, so it may land in an FMU's Python code,
-    which then fails its call."""
-    try:
-        return job()
-    except RovError:
-        if stopping.received() is not None:
-            raise stopping.Interrupted(stopping.received()) from None
-        raise
 
 
 def _floor_master(reg_path: Path, plant_path: Path, n: int) -> float:
@@ -347,8 +334,11 @@ def run_benchmark(reg_path: Path, plant_path: Path, *, steps: int = 100_000, rep
         jobs["plain"]()  # warm-up: imports and the tether table of this process
         for r in range(repeats):
             for d in drivers:
+                # The drivers run their FMUs with the signals live: one may land in an
+                # FMU's Python code and fail its call.
                 try:
-                    runs[d].append(_measured(jobs[d]))
+                    with stopping.interruption_of(RovError):
+                        runs[d].append(jobs[d]())
                 except (ImportError, OSError) as exc:
                     raise DriverError(f"driver {d} cannot run here: {exc}; leave it out with "
                                       "--drivers") from None
@@ -357,7 +347,8 @@ def run_benchmark(reg_path: Path, plant_path: Path, *, steps: int = 100_000, rep
                     report(f"  repetition {r + 1}/{repeats}: {d:<13} {us_step:8.2f} us/step")
             for kind, job in starts_of.items():
                 try:
-                    starts[kind].append(_measured(lambda job=job, r=r: job(r)))
+                    with stopping.interruption_of(RovError):
+                        starts[kind].append(job(r))
                 except startup.StartupError as exc:
                     raise DriverError(str(exc)) from None
                 if report is not None:
