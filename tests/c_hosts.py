@@ -15,10 +15,10 @@ import numpy as np
 from fmpy import extract, read_model_description
 
 SOURCE = Path(__file__).parent / "c_host" / "cosim_host.c"
+SOURCE3 = Path(__file__).parent / "c_host" / "fmi3_host.c"
 #: Debian's python3 (3.11.2 with its numpy, scipy, lxml, attrs and msgpack: .ci/run
 #: installs them), the Python of "another machine".
 DEBIAN_PYTHON = "/usr/bin/python3"
-SOURCE3 = Path(__file__).parent / "c_host" / "fmi3_host.c"
 
 
 def compile_host(dest: Path, link: tuple[str, ...] = (), source: Path = SOURCE) -> Path:
